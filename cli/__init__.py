@@ -1,0 +1,1 @@
+"""The strawcal command-line interface (click). No computation lives here."""

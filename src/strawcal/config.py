@@ -1,0 +1,384 @@
+"""Typed, validated configuration.
+
+A configuration is TOML. Every section maps onto a frozen dataclass whose fields carry
+their type and bounds; anything else is rejected with a message that names the key, the
+value, the rule and the fix (with a "did you mean" for misspelt keys). Strings are only
+ever enumerated keywords, so no text from a config file can reach a LIGGGHTS deck as a
+command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+from .space import Factor, ParameterSpace
+
+DEFAULT_CONFIG_NAME = "wheat_straw.toml"
+
+
+def _num(lo: float | None = None, hi: float | None = None, *, integer: bool = False,
+         lo_open: bool = False, unit: str = "") -> dict[str, Any]:
+    return {"kind": "int" if integer else "float", "lo": lo, "hi": hi, "lo_open": lo_open,
+            "unit": unit}
+
+
+def _choice(*options: str) -> dict[str, Any]:
+    return {"kind": "choice", "options": options}
+
+
+def _bool() -> dict[str, Any]:
+    return {"kind": "bool"}
+
+
+def _name() -> dict[str, Any]:
+    # Campaign and class names end up in paths, never in decks; still keep them tame.
+    return {"kind": "name"}
+
+
+@dataclass(frozen=True)
+class Material:
+    """Bulk elastic properties of one body (SI units)."""
+
+    density_kg_m3: float = field(metadata=_num(0, 1e5, lo_open=True, unit="kg/m3"))
+    poisson_ratio: float = field(metadata=_num(0.0, 0.5, unit=""))
+    shear_modulus_pa: float = field(metadata=_num(0, 1e13, lo_open=True, unit="Pa"))
+
+    @property
+    def youngs_modulus_pa(self) -> float:
+        """E = 2 G (1 + nu) for an isotropic solid."""
+        return 2.0 * self.shear_modulus_pa * (1.0 + self.poisson_ratio)
+
+
+@dataclass(frozen=True)
+class Apparatus:
+    """The cylinder-lifting repose test (paper section 2.2.6)."""
+
+    cylinder_inner_diameter_mm: float = field(metadata=_num(5, 2000, unit="mm"))
+    cylinder_height_mm: float = field(metadata=_num(5, 5000, unit="mm"))
+    lift_speed_m_s: float = field(metadata=_num(0, 20, lo_open=True, unit="m/s"))
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Choices of the LIGGGHTS contact model (enumerated keywords only)."""
+
+    rolling_friction_model: str = field(default="epsd2", metadata=_choice("epsd2", "cdt"))
+    rolling_friction_convention: str = field(default="edem", metadata=_choice("edem", "liggghts"))
+    cohesion_conversion: str = field(default="pulloff", metadata=_choice("pulloff"))
+    tangential_reduce: bool = field(default=False, metadata=_bool())
+
+
+@dataclass(frozen=True)
+class SizeClass:
+    """One sieve class of Table 1."""
+
+    name: str = field(metadata=_name())
+    mean_length_mm: float = field(metadata=_num(0, 1000, lo_open=True, unit="mm"))
+    mass_percent: float = field(metadata=_num(0, 100, lo_open=True, unit="%"))
+    hollow_fraction: float = field(default=0.0, metadata=_num(0, 1, unit=""))
+
+
+@dataclass(frozen=True)
+class Particles:
+    """Particle model: multisphere straw chains, or plain spheres (faster, rounder)."""
+
+    model: str = field(default="straw", metadata=_choice("straw", "spheres"))
+    sphere_radius_mm: float = field(default=2.0, metadata=_num(0.1, 50, unit="mm"))
+    classes: tuple[SizeClass, ...] = ()
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """Campaign-wide settings shared by the stages."""
+
+    name: str = field(default="wheat_straw", metadata=_name())
+    target_angle_deg: float = field(default=42.3, metadata=_num(1, 89, unit="deg"))
+    seed: int = field(default=1, metadata=_num(0, 2**31 - 1, integer=True))
+    significance_level: float = field(default=0.1, metadata=_num(0, 1, lo_open=True))
+    ccd_center_points: int = field(default=9, metadata=_num(1, 50, integer=True))
+    steepest_steps: int = field(default=6, metadata=_num(2, 30, integer=True))
+    verification_seeds: int = field(default=3, metadata=_num(1, 50, integer=True))
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """How much of the apparatus and how much simulated time one run costs.
+
+    ``standard`` is the paper's apparatus at full size; ``quick`` and ``tiny`` shrink the
+    cylinder and the straws by the same kind of factor so that a run takes seconds.
+    """
+
+    name: str = field(metadata=_name())
+    cylinder_scale: float = field(metadata=_num(0.05, 1.0, unit=""))
+    length_scale: float = field(metadata=_num(0.05, 1.0, unit=""))
+    sphere_spacing_ratio: float = field(metadata=_num(0.3, 1.0, unit="x diameter"))
+    fill_volume_fraction: float = field(metadata=_num(0.01, 0.3, unit=""))
+    timestep_rayleigh_fraction: float = field(metadata=_num(0.01, 0.4, unit=""))
+    settle_max_s: float = field(metadata=_num(0.01, 20, unit="s"))
+    rest_min_s: float = field(metadata=_num(0.0, 20, unit="s"))
+    rest_max_s: float = field(metadata=_num(0.01, 60, unit="s"))
+    rest_vrms_m_s: float = field(metadata=_num(0, 1, lo_open=True, unit="m/s"))
+    check_interval_s: float = field(metadata=_num(0.001, 1, unit="s"))
+    n_sectors: int = field(metadata=_num(4, 64, integer=True))
+    n_views: int = field(metadata=_num(1, 16, integer=True))
+    timeout_s: float = field(metadata=_num(1, 7 * 24 * 3600, unit="s"))
+
+
+# Built-in fidelity profiles; a config's [fidelity.NAME] table overrides fields of these
+# or defines new profiles. Costs and scatter are measured by benchmarks/fidelity_cost.py.
+BUILTIN_FIDELITIES: dict[str, dict[str, Any]] = {
+    "tiny": dict(cylinder_scale=0.5, length_scale=0.4, sphere_spacing_ratio=0.6,
+                 fill_volume_fraction=0.15, timestep_rayleigh_fraction=0.2,
+                 settle_max_s=0.15, rest_min_s=0.1, rest_max_s=0.3, rest_vrms_m_s=0.01,
+                 check_interval_s=0.01, n_sectors=8, n_views=4, timeout_s=300),
+    "quick": dict(cylinder_scale=0.7, length_scale=0.6, sphere_spacing_ratio=0.6,
+                  fill_volume_fraction=0.15, timestep_rayleigh_fraction=0.2,
+                  settle_max_s=0.25, rest_min_s=0.15, rest_max_s=0.6, rest_vrms_m_s=0.01,
+                  check_interval_s=0.01, n_sectors=12, n_views=6, timeout_s=900),
+    "standard": dict(cylinder_scale=1.0, length_scale=1.0, sphere_spacing_ratio=0.525,
+                     fill_volume_fraction=0.15, timestep_rayleigh_fraction=0.15,
+                     settle_max_s=0.5, rest_min_s=0.3, rest_max_s=2.5, rest_vrms_m_s=0.005,
+                     check_interval_s=0.02, n_sectors=16, n_views=8, timeout_s=7200),
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole, validated strawcal configuration."""
+
+    campaign: Campaign
+    straw: Material
+    steel: Material
+    apparatus: Apparatus
+    contact: Contact
+    particles: Particles
+    space: ParameterSpace
+    fidelities: dict[str, Fidelity]
+    source: str = "<default>"
+
+    def fidelity(self, name: str) -> Fidelity:
+        """Return the named fidelity profile or raise ConfigError listing the known ones."""
+        try:
+            return self.fidelities[name]
+        except KeyError:
+            raise ConfigError(
+                f"unknown fidelity {name!r}; known profiles: {', '.join(sorted(self.fidelities))}"
+                f"{_did_you_mean(name, self.fidelities)}. Define [fidelity.{name}] in the config "
+                "or pick a known one."
+            ) from None
+
+
+# --------------------------------------------------------------------------- validation
+
+def _did_you_mean(key: str, options) -> str:
+    close = difflib.get_close_matches(key, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _check_value(where: str, value: Any, spec: dict[str, Any]) -> Any:
+    kind = spec["kind"]
+    if kind in ("float", "int"):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(
+                f"{where} = {value!r} is not a number; it must be a plain "
+                f"{'integer' if kind == 'int' else 'number'} (no quotes, no text). Fix the value in the config."
+            )
+        if kind == "int" and not float(value).is_integer():
+            raise ConfigError(f"{where} = {value!r} must be a whole number.")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{where} = {value!r} must be a finite number.")
+        lo, hi, unit = spec["lo"], spec["hi"], spec["unit"]
+        unit_txt = f" {unit}" if unit else ""
+        if lo is not None and (value <= lo if spec["lo_open"] else value < lo):
+            rel = ">" if spec["lo_open"] else ">="
+            raise ConfigError(f"{where} = {value!r} is out of range: it must be {rel} {lo}{unit_txt}"
+                              f" and <= {hi}{unit_txt}. Use a value inside that range.")
+        if hi is not None and value > hi:
+            raise ConfigError(f"{where} = {value!r} is out of range: it must be <= {hi}{unit_txt}."
+                              " Use a value inside that range.")
+        return int(value) if kind == "int" else float(value)
+    if kind == "choice":
+        if not isinstance(value, str) or value not in spec["options"]:
+            raise ConfigError(f"{where} = {value!r} is not allowed; choose one of "
+                              f"{', '.join(map(repr, spec['options']))}.")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r} must be true or false.")
+        return value
+    if kind == "name":
+        if (not isinstance(value, str) or not value or len(value) > 64
+                or not all(c.isalnum() or c in "-_." for c in value) or value.startswith(".")):
+            raise ConfigError(f"{where} = {value!r} is not a valid name: use 1-64 letters, digits,"
+                              " '-', '_' or '.', not starting with '.'.")
+        return value
+    raise AssertionError(kind)  # pragma: no cover - schema bug
+
+
+def _build(cls, table: Any, where: str, **extra):
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{where}] must be a table of keys, got {table!r}.")
+    specs = {f.name: f for f in dataclasses.fields(cls) if f.metadata}
+    for key in table:
+        if key not in specs:
+            raise ConfigError(f"unknown key {where}.{key}{_did_you_mean(key, specs)}; known keys: "
+                              f"{', '.join(specs)}. Remove or rename it.")
+    values = dict(extra)
+    for name, f in specs.items():
+        if name in table:
+            values[name] = _check_value(f"{where}.{name}", table[name], f.metadata)
+        elif f.default is dataclasses.MISSING and name not in values:
+            raise ConfigError(f"missing key {where}.{name}: add it to the config.")
+    return cls(**values)
+
+
+TOP_LEVEL = ("campaign", "material", "apparatus", "contact", "particles", "parameters", "fidelity")
+
+
+def _parse_space(table: Any) -> ParameterSpace:
+    if not isinstance(table, dict) or not table:
+        raise ConfigError("[parameters] must define the contact parameters as [parameters.NAME] tables.")
+    factors = []
+    for name, spec in table.items():
+        if name not in ParameterSpace.KNOWN:
+            raise ConfigError(f"unknown parameter {name!r}{_did_you_mean(name, ParameterSpace.KNOWN)};"
+                              f" known: {', '.join(ParameterSpace.KNOWN)}.")
+        if not isinstance(spec, dict):
+            raise ConfigError(f"[parameters.{name}] must be a table with code, low, high, default.")
+        allowed = {"code", "low", "high", "default", "unit"}
+        for key in spec:
+            if key not in allowed:
+                raise ConfigError(f"unknown key parameters.{name}.{key}{_did_you_mean(key, allowed)};"
+                                  f" known keys: {', '.join(sorted(allowed))}.")
+        for key in ("code", "low", "high", "default"):
+            if key not in spec:
+                raise ConfigError(f"missing key parameters.{name}.{key}: add it to the config.")
+        code = spec["code"]
+        expected = ParameterSpace.KNOWN[name][0]
+        if code != expected:
+            raise ConfigError(f"parameters.{name}.code = {code!r}, but {name} is factor {expected!r} "
+                              "(Table 5 of the paper). Use that code.")
+        lo_hi = ParameterSpace.KNOWN[name][2]
+        vals = {k: _check_value(f"parameters.{name}.{k}", spec[k], _num(*lo_hi))
+                for k in ("low", "high", "default")}
+        factors.append(Factor(code=code, name=name, unit=ParameterSpace.KNOWN[name][1],
+                              low=vals["low"], high=vals["high"], default=vals["default"]))
+    return ParameterSpace(tuple(factors))
+
+
+def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
+    """Validate a parsed TOML document and return a Config (raises ConfigError)."""
+    for key in data:
+        if key not in TOP_LEVEL:
+            raise ConfigError(f"unknown section [{key}]{_did_you_mean(key, TOP_LEVEL)} in {source};"
+                              f" known sections: {', '.join(TOP_LEVEL)}.")
+    material = data.get("material", {})
+    if not isinstance(material, dict):
+        raise ConfigError("[material] must hold [material.straw] and [material.steel].")
+    for key in material:
+        if key not in ("straw", "steel"):
+            raise ConfigError(f"unknown section [material.{key}]{_did_you_mean(key, ('straw', 'steel'))};"
+                              " known: straw, steel.")
+    for key in ("apparatus", "material"):
+        if key not in data:
+            raise ConfigError(f"missing section [{key}] in {source}.")
+    for key in ("straw", "steel"):
+        if key not in material:
+            raise ConfigError(f"missing section [material.{key}] in {source}.")
+    parts = dict(data.get("particles", {}))
+    classes_raw = parts.pop("classes", [])
+    if not isinstance(classes_raw, list):
+        raise ConfigError("particles.classes must be an array of tables ([[particles.classes]]).")
+    classes = tuple(_build(SizeClass, c, f"particles.classes[{i}]") for i, c in enumerate(classes_raw))
+    particles = _build(Particles, parts, "particles", classes=classes)
+    if particles.model == "straw" and not classes:
+        raise ConfigError("particles.model = 'straw' needs at least one [[particles.classes]] entry.")
+    total = sum(c.mass_percent for c in classes)
+    if classes and abs(total - 100.0) > 0.5:
+        raise ConfigError(f"particles.classes mass_percent adds up to {total:.2f} %; it must add up to"
+                          " 100 % (within 0.5). Fix the shares.")
+
+    fid_raw = data.get("fidelity", {})
+    if not isinstance(fid_raw, dict):
+        raise ConfigError("[fidelity] must hold [fidelity.NAME] tables.")
+    fidelities = {}
+    for name in set(BUILTIN_FIDELITIES) | set(fid_raw):
+        table = dict(BUILTIN_FIDELITIES.get(name, {}))
+        override = fid_raw.get(name, {})
+        if not isinstance(override, dict):
+            raise ConfigError(f"[fidelity.{name}] must be a table.")
+        table.update(override)
+        fid = _build(Fidelity, table, f"fidelity.{name}", name=_check_value("fidelity name", name, _name()))
+        if fid.rest_min_s > fid.rest_max_s:
+            raise ConfigError(f"fidelity.{name}: rest_min_s = {fid.rest_min_s} must be <= rest_max_s = "
+                              f"{fid.rest_max_s}.")
+        fidelities[name] = fid
+
+    return Config(
+        campaign=_build(Campaign, data.get("campaign", {}), "campaign"),
+        straw=_build(Material, material["straw"], "material.straw"),
+        steel=_build(Material, material["steel"], "material.steel"),
+        apparatus=_build(Apparatus, data["apparatus"], "apparatus"),
+        contact=_build(Contact, data.get("contact", {}), "contact"),
+        particles=particles,
+        space=_parse_space(data.get("parameters")),
+        fidelities=fidelities,
+        source=source,
+    )
+
+
+def default_config_text() -> str:
+    """The TOML text of the embedded default (the paper's wheat straw)."""
+    return resources.files("strawcal.configs").joinpath(DEFAULT_CONFIG_NAME).read_text()
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
+    """Load a TOML config (the embedded wheat-straw default when ``path`` is None).
+
+    ``overrides`` maps dotted keys (``apparatus.lift_speed_m_s``) to values and is applied
+    before validation, so an override obeys the same rules as the file.
+    """
+    if path is None:
+        text, source = default_config_text(), f"<embedded {DEFAULT_CONFIG_NAME}>"
+    else:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {str(p)!r} does not exist; pass an existing TOML file"
+                              " (or omit --config for the embedded wheat-straw default).")
+        text, source = p.read_text(encoding="utf-8", errors="replace"), str(p)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source} is not valid TOML: {exc}. Fix the syntax.") from None
+    for dotted, value in (overrides or {}).items():
+        _apply_override(data, dotted, value)
+    return parse_config(data, source)
+
+
+def _apply_override(data: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = data
+    for k in keys[:-1]:
+        nxt = node.get(k)
+        if nxt is None:
+            nxt = node[k] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"cannot set {dotted!r}: {k!r} is not a table.")
+        node = nxt
+    node[keys[-1]] = value
+
+
+def parse_value(text: str) -> Any:
+    """Parse a --set value the way TOML would (numbers, true/false, quoted strings)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # left as a string; validation rejects it where a number is required

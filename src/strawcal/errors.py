@@ -1,0 +1,57 @@
+"""One exception hierarchy for strawcal; the CLI maps each class to an exit code."""
+
+from __future__ import annotations
+
+
+class StrawcalError(Exception):
+    """Base class of every error strawcal reports to a user (never a traceback)."""
+
+    exit_code = 1
+
+
+class ConfigError(StrawcalError):
+    """Raised when a configuration value, key or override breaks a rule.
+
+    The message names the key, the value, the rule and the fix.
+    """
+
+    exit_code = 2
+
+
+class InputError(StrawcalError):
+    """Raised when an input file (responses CSV, image, dump, lab data) is unusable."""
+
+    exit_code = 2
+
+
+class SimulationError(StrawcalError):
+    """Raised when LIGGGHTS cannot be run at all (missing binary, unwritable run dir).
+
+    A simulation that runs and fails is *not* an exception: it is a RunResult with a
+    status and a reason. ``log_path`` and ``log_tail`` point at the evidence.
+    """
+
+    exit_code = 3
+
+    def __init__(self, message: str, log_path: str | None = None, log_tail: str = ""):
+        super().__init__(message)
+        self.log_path = log_path
+        self.log_tail = log_tail
+
+
+class MeasurementError(StrawcalError):
+    """Raised when no repose angle can be extracted (no pile, uniform image, cut pile)."""
+
+    exit_code = 4
+
+
+class AnalysisError(StrawcalError):
+    """Raised when a design or fit is impossible (singular, too few runs, constant response)."""
+
+    exit_code = 5
+
+
+class CampaignLockedError(StrawcalError):
+    """Raised when another process holds the campaign lock."""
+
+    exit_code = 6

@@ -1,0 +1,82 @@
+"""Repose angle from final particle positions: radial surface profiles per azimuthal sector.
+
+For each of ``n_sectors`` sectors around the cylinder axis the upper envelope of the pile
+(max of z + r per radial bin, bins one sphere diameter wide) is fitted by a straight line
+over a height band of the pile (default 20-80 % of the sector's height, so the rounded top
+and the toe do not bias it). The angle is the mean over sectors; its spread is their sd.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ProfileAngle:
+    """Geometric repose angle from positions (degrees; lengths in m)."""
+
+    angle_deg: float
+    sd_deg: float
+    sector_angles_deg: tuple[float, ...]
+    n_valid_sectors: int
+    pile_height_m: float
+    base_radius_m: float
+
+
+@dataclass(frozen=True)
+class PileShape:
+    """Summary numbers used to tell a collapsed pile from a standing column."""
+
+    height_m: float
+    footprint_radius_m: float
+
+
+def pile_shape(x, y, z, radius, center=(0.0, 0.0)) -> PileShape:
+    top = np.asarray(z) + np.asarray(radius)
+    rr = np.hypot(np.asarray(x) - center[0], np.asarray(y) - center[1])
+    if len(top) == 0:
+        return PileShape(0.0, 0.0)
+    return PileShape(float(np.percentile(top, 99)), float(np.percentile(rr, 95)))
+
+
+def profile_angle(x, y, z, radius, *, n_sectors: int = 8, band: tuple[float, float] = (0.2, 0.8),
+                  center=(0.0, 0.0)) -> ProfileAngle:
+    """Fit the flank of each azimuthal sector; NaN angle when no sector can be fitted."""
+    x, y, z, radius = (np.asarray(a, dtype=float) for a in (x, y, z, radius))
+    top = z + radius
+    rr = np.hypot(x - center[0], y - center[1])
+    phi = np.mod(np.arctan2(y - center[1], x - center[0]), 2 * math.pi)
+    width = 2.0 * float(np.median(radius)) if len(radius) else 1.0
+    sector = np.minimum((phi / (2 * math.pi) * n_sectors).astype(int), n_sectors - 1)
+    rbin = (rr / width).astype(int)
+    angles = []
+    for s in range(n_sectors):
+        sel = sector == s
+        if sel.sum() < 5:
+            continue
+        nb = int(rbin[sel].max()) + 1
+        env = np.full(nb, np.nan)
+        np.fmax.at(env, rbin[sel], top[sel])
+        h = float(np.nanmax(env))
+        peak = int(np.nanargmax(env))
+        rc = (np.arange(nb) + 0.5) * width
+        keep = (np.arange(nb) >= peak) & np.isfinite(env) & (env >= band[0] * h) & (env <= band[1] * h)
+        if keep.sum() < 3:
+            continue
+        slope = np.polyfit(rc[keep], env[keep], 1)[0]
+        angles.append(math.degrees(math.atan(max(-slope, 0.0))))
+    shape = pile_shape(x, y, z, radius, center)
+    if not angles:
+        return ProfileAngle(math.nan, math.nan, (), 0, shape.height_m, shape.footprint_radius_m)
+    a = np.array(angles)
+    return ProfileAngle(float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+                        tuple(float(v) for v in a), len(a), shape.height_m, shape.footprint_radius_m)
+
+
+def is_standing(final: PileShape, filled: PileShape, cylinder_radius_m: float) -> bool:
+    """The column did not collapse: it kept most of its height and its footprint."""
+    return (final.height_m > 0.8 * filled.height_m
+            and final.footprint_radius_m < 1.25 * cylinder_radius_m)

@@ -1,0 +1,85 @@
+"""Straw particle models and apparatus geometry, written as LIGGGHTS input files.
+
+A straw is a straight chain of equal spheres (a multisphere body) of the class's mean
+length; Table 1's hollow/flattened shares are recorded but both shapes use the same chain
+(the paper's density is a bulk density, so a finer shape would not make the mass right).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from .config import Config, Fidelity
+
+
+@dataclass(frozen=True)
+class StrawTemplate:
+    """One multisphere template: the class it stands for and its sphere centres (m)."""
+
+    name: str
+    n_spheres: int
+    radius_m: float
+    spacing_m: float
+    mass_fraction: float
+    length_m: float
+
+    def sphere_lines(self) -> list[str]:
+        """Lines ``x y z r`` (m) of the chain along x, centred on the origin."""
+        half = (self.n_spheres - 1) / 2.0
+        return [f"{(i - half) * self.spacing_m:.9e} 0 0 {self.radius_m:.9e}"
+                for i in range(self.n_spheres)]
+
+
+def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
+    """Templates of the size classes at a fidelity (lengths scaled by ``length_scale``).
+
+    The number of spheres is chosen so that the chain's tip-to-tip length matches the
+    scaled mean length: length = (n - 1) * spacing + 2 r (at least two spheres).
+    """
+    r = config.particles.sphere_radius_mm * 1e-3
+    spacing = fidelity.sphere_spacing_ratio * 2.0 * r
+    out = []
+    for c in config.particles.classes:
+        length = c.mean_length_mm * 1e-3 * fidelity.length_scale
+        n = max(2, round((length - 2 * r) / spacing) + 1)  # LIGGGHTS needs >= 2 spheres
+        out.append(StrawTemplate(c.name, n, r, spacing, c.mass_percent / 100.0,
+                                 (n - 1) * spacing + 2 * r))
+    return out
+
+
+def tube_stl(radius_m: float, height_m: float, z0_m: float, segments: int = 48) -> str:
+    """ASCII STL of an open cylindrical tube (the lifted steel cylinder)."""
+    lines = ["solid tube"]
+    for i in range(segments):
+        t0 = 2 * math.pi * i / segments
+        t1 = 2 * math.pi * (i + 1) / segments
+        p00 = (radius_m * math.cos(t0), radius_m * math.sin(t0), z0_m)
+        p10 = (radius_m * math.cos(t1), radius_m * math.sin(t1), z0_m)
+        p01 = (p00[0], p00[1], z0_m + height_m)
+        p11 = (p10[0], p10[1], z0_m + height_m)
+        for a, b, c in ((p00, p10, p11), (p00, p11, p01)):
+            tm = 0.5 * (t0 + t1)
+            # normal points to the axis: the side the straw touches
+            lines.append(f"facet normal {-math.cos(tm):.6e} {-math.sin(tm):.6e} 0")
+            lines.append(" outer loop")
+            lines.extend(f"  vertex {p[0]:.9e} {p[1]:.9e} {p[2]:.9e}" for p in (a, b, c))
+            lines.append(" endloop")
+            lines.append("endfacet")
+    lines.append("endsolid tube")
+    return "\n".join(lines) + "\n"
+
+
+def write_inputs(run_dir: Path, templates: list[StrawTemplate], tube_text: str) -> list[str]:
+    """Write the clump files and the tube STL into the run directory; return their names."""
+    names = []
+    for t in templates:
+        name = f"straw_{t.name}.multisphere"
+        (run_dir / name).write_text(
+            f"# strawcal straw class {t.name}: {t.n_spheres} spheres r={t.radius_m:g} m, "
+            f"spacing {t.spacing_m:g} m, length {t.length_m:g} m\n" + "\n".join(t.sphere_lines()) + "\n")
+        names.append(name)
+    (run_dir / "tube.stl").write_text(tube_text)
+    names.append("tube.stl")
+    return names

@@ -1,0 +1,175 @@
+"""The one place that runs LIGGGHTS.
+
+``run_liggghts`` starts ``liggghts -in in.repose`` in the run directory (argv list, never a
+shell), with a wall-clock timeout, the LIGGGHTS log in ``log.liggghts`` and stdout/stderr in
+``stdout.txt``. It never raises for a simulation that ran and failed: the outcome is a
+``RunOutcome`` with a status and a reason. Only an unusable set-up (no binary) raises.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SimulationError
+
+LOG_NAME = "log.liggghts"
+STDOUT_NAME = "stdout.txt"
+ENV_BINARY = "STRAWCAL_LIGGGHTS"
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What happened to one LIGGGHTS process."""
+
+    status: str                 # ok | failed | timeout | unstable
+    reason: str
+    returncode: int | None
+    wall_time_s: float
+    log_path: str
+    phases: dict[str, dict[str, str]] = field(default_factory=dict)
+    warnings: dict[str, int] = field(default_factory=dict)
+
+
+def find_liggghts(executable: str | None = None) -> str:
+    """Resolve the LIGGGHTS binary (argument, $STRAWCAL_LIGGGHTS, then ``liggghts`` on PATH)."""
+    name = executable or os.environ.get(ENV_BINARY) or "liggghts"
+    path = shutil.which(name)
+    if path is None:
+        raise SimulationError(
+            f"LIGGGHTS executable {name!r} was not found on PATH. Install it with "
+            "`apt-get install -y liggghts` (Debian package, LIGGGHTS-PUBLIC 3.8.0) or point "
+            f"${ENV_BINARY} at the binary."
+        )
+    return path
+
+
+def liggghts_version(executable: str | None = None) -> str:
+    """A version string for run ids: the Debian package version when known."""
+    path = find_liggghts(executable)
+    try:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"], capture_output=True,
+                             text=True, timeout=10)
+        if out.returncode == 0 and out.stdout.strip() and path.startswith("/usr/bin/"):
+            return f"LIGGGHTS-PUBLIC {out.stdout.strip()}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return f"liggghts at {path}"
+
+
+_PHASE = re.compile(r"^STRAWCAL phase=(\w+)(.*)$")
+_ERROR = re.compile(r"^ERROR[^:]*:\s*(.*)$")
+_WARN = re.compile(r"^WARNING:\s*(.*)$")
+
+
+def parse_log(text: str) -> tuple[dict[str, dict[str, str]], list[str], dict[str, int]]:
+    """Phases printed by the deck, ERROR messages and counted WARNING kinds."""
+    phases: dict[str, dict[str, str]] = {}
+    errors: list[str] = []
+    warnings: dict[str, int] = {}
+    for line in text.splitlines():
+        m = _PHASE.match(line)
+        if m:
+            phases[m.group(1)] = dict(kv.split("=", 1) for kv in m.group(2).split() if "=" in kv)
+            continue
+        m = _ERROR.match(line)
+        if m:
+            errors.append(m.group(1).strip())
+            continue
+        m = _WARN.match(line)
+        if m:
+            key = re.sub(r"\s*\(\./src/.*\)$", "", m.group(1)).strip()
+            key = re.sub(r"[-+]?\d+(\.\d+)?", "#", key) or "(multi-line warning)"
+            warnings[key] = warnings.get(key, 0) + 1
+    return phases, errors, warnings
+
+
+def _instability(text: str, phases: dict[str, dict[str, str]]) -> str | None:
+    for ph in phases.values():
+        for key in ("vrms", "top"):
+            if key in ph:
+                try:
+                    v = float(ph[key])
+                except ValueError:
+                    return f"non-numeric {key} {ph[key]!r} in the log"
+                if not math.isfinite(v):
+                    return f"{key} became {ph[key]} (numerical blow-up)"
+    if re.search(r"^\s*\d+\s+\d+\s+.*\b(nan|inf)\b", text, re.MULTILINE | re.IGNORECASE):
+        return "thermo output contains nan/inf (numerical blow-up)"
+    if "Lost atoms" in text:
+        return "LIGGGHTS lost atoms"
+    return None
+
+
+def tail(path: Path, n: int = 20) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return ""
+
+
+def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: str | None = None,
+                 ) -> RunOutcome:
+    """Run one deck and classify the outcome (never raises for a failing simulation)."""
+    binary = find_liggghts(executable)
+    run_dir = Path(run_dir)
+    log_path = run_dir / LOG_NAME
+    # no "-screen none": LIGGGHTS 3.8.0 then crashes printing while it reads an STL mesh
+    argv = [binary, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"]
+    start = time.perf_counter()
+    returncode: int | None = None
+    timed_out = False
+    with open(run_dir / STDOUT_NAME, "wb") as out:
+        try:
+            proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, start_new_session=True)
+        except OSError as exc:
+            raise SimulationError(f"could not start {binary}: {exc}") from None
+        try:
+            returncode = proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            timed_out = True
+            _kill_group(proc)
+        except BaseException:
+            _kill_group(proc)  # Ctrl-C or a killed campaign must not leave LIGGGHTS running
+            raise
+    wall = time.perf_counter() - start
+
+    text = ""
+    for name in (LOG_NAME, STDOUT_NAME):
+        try:
+            text += (run_dir / name).read_text(errors="replace") + "\n"
+        except OSError:
+            pass
+    phases, errors, warnings = parse_log(text)
+    log = str(log_path if log_path.exists() else run_dir / STDOUT_NAME)
+
+    if timed_out:
+        status, reason = "timeout", f"LIGGGHTS ran past the {timeout_s:g} s timeout and was killed"
+    elif errors:
+        status, reason = "failed", f"LIGGGHTS error: {errors[0]}"
+    elif returncode != 0:
+        status, reason = "failed", f"LIGGGHTS exited with status {returncode}" + (
+            " (killed by a signal)" if returncode is not None and returncode < 0 else "")
+    elif (why := _instability(text, phases)) is not None:
+        status, reason = "unstable", why
+    elif "done" not in phases:
+        status, reason = "failed", "LIGGGHTS finished without reaching the end of the deck"
+    else:
+        status, reason = "ok", ""
+    return RunOutcome(status, reason, returncode, wall, log, phases, warnings)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()

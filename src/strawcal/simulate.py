@@ -1,0 +1,200 @@
+"""One repose test: deck -> LIGGGHTS -> measurement -> result.json.
+
+``simulate`` validates everything before it writes a file, runs LIGGGHTS through the
+runner, measures the pile (geometric profile angle; image angle when views are rendered)
+and writes ``result.json`` atomically as the last step. A crashed, hung or unstable run is
+a result with its status and reason, never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .cohesion import CONVERSION_TEXT
+from .config import Config
+from .deck import DECK_NAME, RunSpec, deck_context, run_id_for, write_deck
+from .dump import read_dump
+from .errors import InputError, SimulationError, StrawcalError
+from .geometric import is_standing, pile_shape, profile_angle
+from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
+from .store import atomic_write_json, atomic_write_text
+
+RESULT_NAME = "result.json"
+STATUSES = ("ok", "failed", "timeout", "unstable", "standing")
+
+
+@dataclass
+class RunResult:
+    """The record of one simulation (the content of result.json)."""
+
+    status: str
+    reason: str
+    run_id: str
+    parameters: dict[str, float]
+    seed: int
+    fidelity: str
+    angle_deg: float | None = None
+    angle_sd_deg: float | None = None
+    angle_method: str = "profile"
+    profile: dict[str, Any] = field(default_factory=dict)
+    image: dict[str, Any] = field(default_factory=dict)
+    n_particles: int | None = None
+    simulated_time_s: float | None = None
+    wall_time_s: float | None = None
+    log_path: str = ""
+    run_dir: str = ""
+    liggghts_version: str = ""
+    strawcal_version: str = __version__
+    cohesion: dict[str, Any] = field(default_factory=dict)
+    phases: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return _clean(asdict(self))
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> RunResult:
+        known = {f for f in cls.__dataclass_fields__}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+RUN_README = """# strawcal run {run_id}
+
+| file | what |
+|---|---|
+| `in.repose` | the rendered LIGGGHTS deck; rerun by hand here with `liggghts -in in.repose` |
+| `straw_*.multisphere`, `tube.stl` | the particle templates and the lifted cylinder it reads |
+| `log.liggghts`, `stdout.txt` | the LIGGGHTS log and its console output |
+| `filled.dump`, `final.dump` | positions after filling and of the final pile (`id type x y z radius`) |
+| `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
+| `result.json` | status, reason, parameters, seed, fidelity, angles, costs |
+
+Parameters (natural units): {params}
+Seed {seed}, fidelity {fidelity}. {conversion}
+"""
+
+
+def prepare_run(config: Config, parameters: dict[str, float], seed: int, fidelity: str,
+                executable: str | None = None) -> tuple[RunSpec, str, str]:
+    """Validate a run and compute its id without writing anything."""
+    spec = RunSpec({k: float(v) if isinstance(v, int | float) and not isinstance(v, bool) else v
+                    for k, v in _named(config, parameters).items()}, seed, fidelity)
+    config.fidelity(fidelity)
+    config.space.validate_point(spec.parameters)
+    version = liggghts_version(executable)
+    run_id = run_id_for(config, spec, version)
+    deck_context(config, spec, run_id)  # raises ConfigError before any file exists
+    return spec, run_id, version
+
+
+def _named(config: Config, parameters: dict[str, Any]) -> dict[str, Any]:
+    return {config.space.factor(k).name: v for k, v in parameters.items()}
+
+
+def simulate(config: Config, parameters: dict[str, float], *, seed: int, fidelity: str,
+             out_dir: str | Path, executable: str | None = None, render_views: bool = True,
+             overwrite: bool = False) -> RunResult:
+    """Run one repose test into ``out_dir`` and return its result (also in result.json)."""
+    spec, run_id, version = prepare_run(config, parameters, seed, fidelity, executable)
+    find_liggghts(executable)
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise InputError(f"output directory {str(out)!r} is not empty; choose a new --out or "
+                             "remove it first (strawcal never overwrites a run).")
+        shutil.rmtree(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SimulationError(f"cannot create run directory {str(out)!r}: {exc.strerror}") from None
+    return execute_run(config, spec, run_id, version, out, executable, render_views)
+
+
+def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: Path,
+                executable: str | None, render_views: bool = True) -> RunResult:
+    """Write the deck into an existing empty ``out`` and run it (the store calls this too)."""
+    fid = config.fidelity(spec.fidelity)
+    ctx = write_deck(out, config, spec, run_id)
+    atomic_write_text(out / "README.md", RUN_README.format(
+        run_id=run_id, params=", ".join(f"{k}={v:g}" for k, v in sorted(spec.parameters.items())),
+        seed=spec.seed, fidelity=spec.fidelity, conversion=CONVERSION_TEXT))
+    result = RunResult(
+        status="failed", reason="", run_id=run_id,
+        parameters={k: float(v) for k, v in sorted({**config.space.defaults(),
+                                                     **spec.parameters}.items())},
+        seed=spec.seed, fidelity=spec.fidelity, run_dir=str(out), liggghts_version=version,
+        cohesion={"conversion": config.contact.cohesion_conversion, "text": CONVERSION_TEXT,
+                  "energy_density_straw_straw_j_m3": ctx["cohesion_energy_density_straw_straw"],
+                  "energy_density_straw_steel_j_m3": ctx["cohesion_energy_density_straw_steel"]},
+    )
+    try:
+        outcome = run_liggghts(out, DECK_NAME, fid.timeout_s, executable)
+    except BaseException:
+        # interrupted: leave the folder recognisably unfinished (no result.json)
+        raise
+    result.status, result.reason = outcome.status, outcome.reason
+    result.wall_time_s = outcome.wall_time_s
+    result.log_path = outcome.log_path
+    result.phases = outcome.phases
+    if "done" in outcome.phases:
+        result.simulated_time_s = int(outcome.phases["done"].get("step", 0)) * ctx["timestep"]
+    if outcome.status == "ok":
+        try:
+            _measure(result, out, ctx, fid, render_views)
+        except StrawcalError as exc:
+            result.status, result.reason = "failed", f"measurement failed: {exc}"
+    if result.status != "ok" and not result.reason:
+        result.reason = "unknown"
+    if result.status in ("failed", "unstable", "timeout"):
+        result.reason += f" (log: {result.log_path}; last lines: " + \
+            " | ".join(tail(Path(result.log_path) if result.log_path else out / STDOUT_NAME, 3).splitlines()) + ")"
+    atomic_write_json(out / RESULT_NAME, result.to_json())
+    return result
+
+
+def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool) -> None:
+    final = read_dump(out / "final.dump")
+    filled = read_dump(out / "filled.dump")
+    result.n_particles = len(final)
+    if len(final) == 0:
+        result.status, result.reason = "failed", "no particles were inserted (check fill_volume_fraction)"
+        return
+    args = (final["x"], final["y"], final["z"], final["radius"])
+    prof = profile_angle(*args, n_sectors=fid.n_sectors)
+    result.profile = asdict(prof)
+    shape_final = pile_shape(*args)
+    shape_filled = pile_shape(filled["x"], filled["y"], filled["z"], filled["radius"])
+    result.profile["fill_height_m"] = shape_filled.height_m
+    result.profile["n_particles_filled"] = len(filled)
+    if is_standing(shape_final, shape_filled, ctx["cylinder_radius"]):
+        result.status = "standing"
+        result.reason = (f"the column did not collapse: it kept {shape_final.height_m * 1e3:.1f} of "
+                         f"{shape_filled.height_m * 1e3:.1f} mm height within "
+                         f"{shape_final.footprint_radius_m * 1e3:.1f} mm of the axis "
+                         f"(cylinder radius {ctx['cylinder_radius'] * 1e3:.1f} mm); no angle")
+        return
+    if render_views:
+        from .render import measure_views  # OpenCV only when views are wanted
+        result.image = measure_views(final, out / "views", n_views=fid.n_views)
+    if result.image.get("angle_deg") is not None:
+        result.angle_deg, result.angle_sd_deg = result.image["angle_deg"], result.image["sd_deg"]
+        result.angle_method = "image"
+    elif math.isfinite(prof.angle_deg):
+        result.angle_deg, result.angle_sd_deg = prof.angle_deg, prof.sd_deg
+        result.angle_method = "profile"
+    else:
+        result.status, result.reason = "failed", "no flank could be fitted in any sector or view"

@@ -1,0 +1,1 @@
+"""Package data (templates, inputs, configs); no code."""
