@@ -117,5 +117,201 @@ def simulate(config_path, sets, fidelity, seed, out_dir, no_views, as_json):
         sys.exit(0 if res.status == "standing" else 3)
 
 
+
+def _roi(text):
+    if text is None:
+        return None
+    try:
+        vals = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 4:
+        raise ConfigError(f"--roi {text!r} must be four whole numbers x,y,w,h (pixels)")
+    return vals
+
+
+@main.command()
+@click.argument("image", type=click.Path(dir_okay=False))
+@click.option("--roi", default=None, metavar="x,y,w,h", help="Region of interest in pixels.")
+@click.option("--mm-per-px", type=float, default=None, help="Image scale in mm per pixel.")
+@click.option("--reference-mm", type=float, default=None,
+              help="Real width (mm) of the ROI (or the whole image): sets the scale.")
+@click.option("--threshold", "method", type=click.Choice(["isodata", "otsu"]), default="isodata",
+              show_default=True, help="Threshold method (isodata: the paper's iterative method).")
+@click.option("--polarity", type=click.Choice(["auto", "dark", "light"]), default="auto",
+              show_default=True, help="Is the pile darker or lighter than the background?")
+@click.option("--band", default="0.2,0.8", show_default=True,
+              help="Height band of the flank fit, as fractions of the pile height.")
+@click.option("--base-row", type=int, default=None, help="Row of the base line (default: found).")
+@click.option("--overlay", type=click.Path(dir_okay=False), default=None,
+              help="Write a PNG with the mask, boundary, fitted lines and angles.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def measure(image, roi, mm_per_px, reference_mm, method, polarity, band, base_row, overlay, as_json):
+    """Measure the repose angle of a pile in a side photo."""
+    from strawcal.profile import draw_overlay, extract_profile, read_image, write_png
+
+    if mm_per_px is not None and reference_mm is not None:
+        raise ConfigError("give either --mm-per-px or --reference-mm, not both")
+    try:
+        lo, hi = (float(v) for v in band.split(","))
+    except ValueError:
+        raise ConfigError(f"--band {band!r} must be two fractions like 0.2,0.8") from None
+    img = read_image(image)
+    res = extract_profile(img, roi=_roi(roi), method=method, polarity=polarity, band=(lo, hi),
+                          base_row=base_row, mm_per_px=mm_per_px, reference_mm=reference_mm)
+    if overlay:
+        write_png(overlay, draw_overlay(img, res))
+    if as_json:
+        click.echo(json.dumps(res.summary(), indent=2))
+    else:
+        click.echo(f"angle {res.angle_deg:.2f} deg (left {res.left_deg:.2f}, right {res.right_deg:.2f};"
+                   f" R2 {res.left.r2:.3f}/{res.right.r2:.3f})"
+                   + (f"; height {res.height_mm:.1f} mm, base {res.base_width_mm:.1f} mm"
+                      if res.height_mm is not None else f"; height {res.height_px} px")
+                   + (f"; overlay {overlay}" if overlay else ""))
+
+
+def campaign_options(fn):
+    """Options shared by every stage that simulates."""
+    for deco in reversed([
+        config_option, set_option, fidelity_option,
+        click.option("--name", default=None, help="Campaign name (default: the config's)."),
+        click.option("--jobs", type=int, default=None, help="Parallel runs (default: cores)."),
+        click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+                     show_default=True),
+        click.option("--scheduler", default=None, help="Dask scheduler address (dask executor)."),
+        click.option("--backend", default="liggghts", show_default=True,
+                     help="'liggghts' or python:MODULE:FUNCTION (f(parameters, seed) -> angle)."),
+        click.option("--retry-failed", is_flag=True, help="Rerun runs recorded as failed."),
+        click.option("--quiet", is_flag=True, help="Plain log lines only."),
+        click.option("--responses", type=click.Path(dir_okay=False), default=None,
+                     help="Analyse this CSV (factor columns + angle) instead of simulating."),
+        click.option("--coded", is_flag=True, help="The responses' factor levels are coded."),
+        out_option,
+    ]):
+        fn = deco(fn)
+    return fn
+
+
+class StageRun:
+    """Resolves config, campaign folder, lock and evaluator for a stage command."""
+
+    def __init__(self, config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                 retry_failed, quiet, responses, out_dir, stage):
+        from strawcal.campaign import CampaignLock, Evaluator
+
+        params, overrides = parse_sets(sets)
+        if params:
+            raise ConfigError("--set of a contact parameter makes no sense for a stage; set its "
+                              "range in the config ([parameters.NAME] low/high/default)")
+        self.cfg = load(config_path, overrides)
+        self.campaign_dir = Path("runs") / (name or self.cfg.campaign.name)
+        self.out = Path(out_dir) if out_dir else self.campaign_dir / stage
+        self.responses = Path(responses) if responses else None
+        self.lock = None
+        self.evaluator = None
+        if self.responses is None:
+            from strawcal_cli.progress import printer
+            self.lock = CampaignLock(self.campaign_dir)
+            self.evaluator = Evaluator(self.cfg, self.campaign_dir, fidelity=fidelity, jobs=jobs,
+                                       executor=executor, scheduler=scheduler, backend=backend,
+                                       retry_failed=retry_failed, progress=printer(quiet))
+
+    def __enter__(self):
+        if self.lock:
+            self.lock.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.lock:
+            self.lock.__exit__(*exc)
+
+
+@main.command("run-pb")
+@campaign_options
+@click.option("--alpha", type=float, default=None, help="Significance level (default: config, 0.1).")
+@handle_errors
+def run_pb_cmd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
+               quiet, responses, coded, out_dir, alpha):
+    """Plackett-Burman screening of the seven contact parameters (12 runs) and its ANOVA."""
+    from strawcal.stages.doe import run_pb
+
+    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                  retry_failed, quiet, responses, out_dir, "pb") as s:
+        summary = run_pb(s.cfg, s.out, responses=s.responses, coded=coded, evaluator=s.evaluator,
+                         alpha=alpha)
+    click.echo(f"significant at p < {summary['alpha']:g}: {', '.join(summary['significant']) or 'none'}"
+               f"; ranking {' > '.join(summary['ranking'])}; model F = {summary['model']['F']:.2f},"
+               f" p = {summary['model']['p']:.4f}. Outputs in {s.out}/")
+    _report_dropped(summary)
+
+
+def _report_dropped(summary):
+    if summary.get("dropped"):
+        click.echo("dropped runs: " + "; ".join(summary["dropped"]), err=True)
+
+
+@main.command()
+@campaign_options
+@click.option("--from", "pb_dir", type=click.Path(file_okay=False), default=None,
+              help="PB output directory (default: the campaign's pb/).")
+@click.option("--factors", default=None, help="Factors to follow, e.g. C,E,G (default: PB's significant).")
+@click.option("--mode", type=click.Choice(["paper", "gradient"]), default="paper", show_default=True)
+@click.option("--steps", type=int, default=None, help="Number of steps (default: config).")
+@handle_errors
+def steepest(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
+             quiet, responses, coded, out_dir, pb_dir, factors, mode, steps):
+    """Steepest ascent along the significant factors; picks the CCD region."""
+    from strawcal.stages.doe import parse_factors, run_steepest
+
+    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                  retry_failed, quiet, responses, out_dir, "steepest") as s:
+        summary = run_steepest(s.cfg, s.out, pb_dir=Path(pb_dir) if pb_dir else s.campaign_dir / "pb",
+                               factors=parse_factors(factors), responses=s.responses,
+                               evaluator=s.evaluator, mode=mode, n_steps=steps)
+    click.echo(f"best step {summary['best_step']}: {summary['best_angle_deg']:.2f} deg "
+               f"({summary['best_relative_error_percent']:.2f} % from the target); CCD region "
+               + ", ".join(f"{c} {r['center']:.4g} +- {r['half_range']:.3g}"
+                           for c, r in summary["ccd_region"].items()) + f". Outputs in {s.out}/")
+    _report_dropped(summary)
+
+
+@main.command()
+@campaign_options
+@click.option("--from", "steepest_dir", type=click.Path(file_okay=False), default=None,
+              help="Steepest-ascent output directory (default: the campaign's steepest/).")
+@click.option("--factors", default=None, help="Factors, e.g. C,E,G (default: steepest's).")
+@click.option("--target", type=float, default=None, help="Target angle (default: config, 42.3).")
+@click.option("--region", "region_bound", type=click.Choice(["factorial", "axial"]),
+              default="factorial", show_default=True, help="Optimise inside +-1 or +-alpha.")
+@handle_errors
+def ccd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
+        quiet, responses, coded, out_dir, steepest_dir, factors, target, region_bound):
+    """Rotatable central composite design, quadratic response surface, optimum."""
+    from strawcal.stages.doe import parse_factors, run_ccd
+
+    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                  retry_failed, quiet, responses, out_dir, "ccd") as s:
+        st = Path(steepest_dir) if steepest_dir else (None if s.responses else s.campaign_dir / "steepest")
+        summary = run_ccd(s.cfg, s.out, steepest_dir=st, factors=parse_factors(factors),
+                          responses=s.responses, coded=coded, evaluator=s.evaluator, target=target,
+                          region_bound=region_bound)
+    click.echo(f"R2 {summary['r2']:.4f}, adj R2 {summary['adj_r2']:.4f}, pred R2 "
+               f"{summary['pred_r2']:.4f}, C.V. {summary['cv_percent']:.3f} %, adeq precision "
+               f"{summary['adeq_precision']:.2f}")
+    click.echo(summary["equation_coded"])
+    opt = summary["optimum"]
+    if opt.get("reachable"):
+        click.echo("optimum (closest to centre): " + ", ".join(
+            f"{k}={v:.4g}" for k, v in opt["parameters"].items())
+            + f" -> {opt['predicted_angle_deg']:.2f} deg")
+    else:
+        click.echo(opt["message"], err=True)
+    click.echo(f"Outputs in {s.out}/")
+    _report_dropped(summary)
+
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,0 +1,1 @@
+"""Statistical analyses: PB ANOVA, response-surface fits, optimisation."""

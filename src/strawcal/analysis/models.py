@@ -1,0 +1,223 @@
+"""Linear-model ANOVA in Design-Expert's layout, on top of statsmodels.
+
+``pb_anova`` fits the main-effects model of a two-level screening design; ``fit_rsm``
+fits the full quadratic of a response-surface design in coded units and reports Type III
+sums of squares, lack of fit against pure error, R2, adjusted and predicted R2 (PRESS),
+C.V. % and Design-Expert's adequate precision, and the equation in coded and natural units.
+All functions take arrays/DataFrames and return frozen dataclasses; nothing prints.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+import statsmodels.api as sm
+from scipy import stats
+
+from ..errors import AnalysisError
+
+ANOVA_COLUMNS = ["source", "sum_sq", "df", "mean_sq", "F", "p"]
+
+
+def _check_xy(X: pd.DataFrame, y: np.ndarray, n_params: int, what: str) -> None:
+    if len(y) != len(X):
+        raise AnalysisError(f"{what}: {len(X)} design rows but {len(y)} responses")
+    if not np.all(np.isfinite(y)):
+        raise AnalysisError(f"{what}: responses contain NaN or inf; drop failed runs first")
+    if len(y) <= n_params:
+        raise AnalysisError(f"{what}: {len(y)} runs are too few for a model with {n_params} "
+                            f"coefficients; at least {n_params + 1} are needed (more for a residual)")
+    if np.ptp(y) == 0:
+        raise AnalysisError(f"{what}: the response is constant ({y[0]:g}) so nothing can be fitted")
+
+
+def _anova_row(source, ss, df, mse_resid, df_resid):
+    ms = ss / df if df else math.nan
+    f = ms / mse_resid if mse_resid > 0 and df else math.nan
+    p = float(stats.f.sf(f, df, df_resid)) if math.isfinite(f) else math.nan
+    return {"source": source, "sum_sq": ss, "df": df, "mean_sq": ms, "F": f, "p": p}
+
+
+@dataclass(frozen=True)
+class ScreeningResult:
+    """Main-effects ANOVA of a two-level screening design (paper Table 7)."""
+
+    anova: pd.DataFrame
+    effects: pd.Series          # high-minus-low effect of each factor (2 x coded coefficient)
+    coefficients: pd.Series     # coded regression coefficients (intercept included)
+    ranking: list[str]          # factors by decreasing |effect|
+    significant: list[str]      # factors with p < alpha, in ranking order
+    alpha: float
+    r2: float
+    adj_r2: float
+
+
+def pb_anova(coded: pd.DataFrame, y: np.ndarray, alpha: float = 0.1) -> ScreeningResult:
+    """ANOVA of a main-effects model y = b0 + sum b_i x_i on coded -1/+1 columns."""
+    y = np.asarray(y, float)
+    names = list(coded.columns)
+    _check_xy(coded, y, len(names) + 1, "screening ANOVA")
+    X = sm.add_constant(coded.astype(float).to_numpy(), has_constant="add")
+    if np.linalg.matrix_rank(X) < X.shape[1]:
+        raise AnalysisError("the screening design is singular: some factor columns are constant "
+                            "or copies of each other")
+    model = sm.OLS(y, X).fit()
+    df_resid = model.df_resid
+    if df_resid < 1:
+        raise AnalysisError("no residual degrees of freedom: add runs or drop factors")
+    mse = model.mse_resid
+    # Type III (partial) sums of squares: drop one column at a time.
+    rows = [_anova_row("Model", model.ess, len(names), mse, df_resid)]
+    for j, name in enumerate(names):
+        reduced = sm.OLS(y, np.delete(X, j + 1, axis=1)).fit()
+        rows.append(_anova_row(name, reduced.ssr - model.ssr, 1, mse, df_resid))
+    rows.append({"source": "Residual", "sum_sq": model.ssr, "df": df_resid, "mean_sq": mse,
+                 "F": math.nan, "p": math.nan})
+    rows.append({"source": "Total", "sum_sq": model.centered_tss, "df": len(y) - 1,
+                 "mean_sq": math.nan, "F": math.nan, "p": math.nan})
+    anova = pd.DataFrame(rows, columns=ANOVA_COLUMNS)
+    coefs = pd.Series(model.params, index=["Intercept", *names])
+    effects = 2.0 * coefs[names]
+    ranking = list(effects.abs().sort_values(ascending=False).index)
+    pvals = anova.set_index("source")["p"]
+    significant = [n for n in ranking if pvals[n] < alpha]
+    return ScreeningResult(anova, effects, coefs, ranking, significant, alpha,
+                           float(model.rsquared), float(model.rsquared_adj))
+
+
+def quadratic_terms(names: list[str]) -> list[str]:
+    """Term labels of the full quadratic: linear, two-factor interactions, squares."""
+    inter = [f"{a}{b}" for a, b in itertools.combinations(names, 2)]
+    return [*names, *inter, *[f"{n}^2" for n in names]]
+
+
+def quadratic_matrix(x: np.ndarray, names: list[str]) -> pd.DataFrame:
+    """Model matrix (no intercept) of the full quadratic for points x (n x k)."""
+    x = np.atleast_2d(np.asarray(x, float))
+    cols = {n: x[:, i] for i, n in enumerate(names)}
+    for (i, a), (j, b) in itertools.combinations(enumerate(names), 2):
+        cols[f"{a}{b}"] = x[:, i] * x[:, j]
+    for i, n in enumerate(names):
+        cols[f"{n}^2"] = x[:, i] ** 2
+    return pd.DataFrame(cols)
+
+
+@dataclass(frozen=True)
+class RSMResult:
+    """A full quadratic response surface fitted in coded units."""
+
+    names: list[str]
+    anova: pd.DataFrame
+    coefficients_coded: pd.Series
+    coefficients_natural: pd.Series
+    r2: float
+    adj_r2: float
+    pred_r2: float
+    press: float
+    cv_percent: float
+    adeq_precision: float
+    std_dev: float
+    mean: float
+    lack_of_fit: dict
+    centers: np.ndarray = field(repr=False)
+    halves: np.ndarray = field(repr=False)
+    model: object = field(repr=False, compare=False)
+
+    def predict_coded(self, x: np.ndarray) -> np.ndarray:
+        X = sm.add_constant(quadratic_matrix(x, self.names).to_numpy(), has_constant="add")
+        return X @ self.coefficients_coded.to_numpy()
+
+    def predict_natural(self, x: np.ndarray) -> np.ndarray:
+        return self.predict_coded((np.atleast_2d(x) - self.centers) / self.halves)
+
+    def prediction_interval(self, x_coded: np.ndarray, alpha: float = 0.05) -> np.ndarray:
+        """Rows (mean, pi_low, pi_high) of a new observation at coded points."""
+        X = sm.add_constant(quadratic_matrix(x_coded, self.names).to_numpy(), has_constant="add")
+        fr = self.model.get_prediction(X).summary_frame(alpha=alpha)
+        return fr[["mean", "obs_ci_lower", "obs_ci_upper"]].to_numpy()
+
+    def equation(self, which: str = "coded", digits: int = 4) -> str:
+        coefs = self.coefficients_coded if which == "coded" else self.coefficients_natural
+        parts = [f"{coefs['Intercept']:.{digits}g}"]
+        for term, v in coefs.items():
+            if term == "Intercept":
+                continue
+            parts.append(f"{'-' if v < 0 else '+'} {abs(v):.{digits}g}*{term.replace('^2', '²')}")
+        return "angle = " + " ".join(parts)
+
+
+def fit_rsm(coded: pd.DataFrame, y: np.ndarray, centers: np.ndarray, halves: np.ndarray) -> RSMResult:
+    """Fit the full quadratic in coded units; Design-Expert statistics (see module doc)."""
+    names = list(coded.columns)
+    y = np.asarray(y, float)
+    terms = quadratic_terms(names)
+    _check_xy(coded, y, len(terms) + 1, "response-surface fit")
+    Xdf = quadratic_matrix(coded.to_numpy(float), names)
+    X = sm.add_constant(Xdf.to_numpy(), has_constant="add")
+    if np.linalg.matrix_rank(X) < X.shape[1]:
+        raise AnalysisError("the design is singular for a full quadratic (e.g. only two levels per"
+                            " factor, or too few distinct points): use a CCD or another RSM design")
+    model = sm.OLS(y, X).fit()
+    n, p = X.shape
+    df_resid = int(model.df_resid)
+    if df_resid < 1:
+        raise AnalysisError(f"{n} runs leave no residual degrees of freedom for {p} coefficients")
+    mse = model.mse_resid
+    rows = [_anova_row("Model", model.ess, p - 1, mse, df_resid)]
+    for j, term in enumerate(terms):
+        reduced = sm.OLS(y, np.delete(X, j + 1, axis=1)).fit()
+        rows.append(_anova_row(term, reduced.ssr - model.ssr, 1, mse, df_resid))
+    rows.append({"source": "Residual", "sum_sq": model.ssr, "df": df_resid, "mean_sq": mse,
+                 "F": math.nan, "p": math.nan})
+    # Lack of fit against pure error from replicated points.
+    keys = [" ".join(f"{v:.6f}" for v in r) for r in coded.to_numpy(float)]
+    groups = pd.Series(y).groupby(pd.Series(keys))
+    pure_ss = float(groups.apply(lambda g: ((g - g.mean()) ** 2).sum()).sum())
+    pure_df = int((groups.size() - 1).sum())
+    lof = {"lack_of_fit_ss": math.nan, "lack_of_fit_df": 0, "pure_error_ss": pure_ss,
+           "pure_error_df": pure_df, "F": math.nan, "p": math.nan}
+    if pure_df > 0 and df_resid - pure_df > 0:
+        lof_ss, lof_df = model.ssr - pure_ss, df_resid - pure_df
+        f = (lof_ss / lof_df) / (pure_ss / pure_df) if pure_ss > 0 else math.inf
+        lof.update(lack_of_fit_ss=lof_ss, lack_of_fit_df=lof_df, F=f,
+                   p=float(stats.f.sf(f, lof_df, pure_df)) if math.isfinite(f) else 0.0)
+        rows.append({"source": "Lack of Fit", "sum_sq": lof_ss, "df": lof_df, "mean_sq": lof_ss / lof_df,
+                     "F": f, "p": lof["p"]})
+        rows.append({"source": "Pure Error", "sum_sq": pure_ss, "df": pure_df,
+                     "mean_sq": pure_ss / pure_df, "F": math.nan, "p": math.nan})
+    rows.append({"source": "Cor Total", "sum_sq": model.centered_tss, "df": n - 1,
+                 "mean_sq": math.nan, "F": math.nan, "p": math.nan})
+    anova = pd.DataFrame(rows, columns=ANOVA_COLUMNS)
+
+    h = model.get_influence().hat_matrix_diag
+    if np.any(h >= 1 - 1e-10):
+        press = math.inf
+    else:
+        press = float(np.sum((model.resid / (1 - h)) ** 2))
+    tss = model.centered_tss
+    yhat = model.fittedvalues
+    # Design-Expert adequate precision: range of predictions over the design points divided
+    # by the average standard error of prediction, sqrt(p * sigma^2 / n).
+    adeq = float((yhat.max() - yhat.min()) / math.sqrt(p * mse / n)) if mse > 0 else math.inf
+    coefs = pd.Series(model.params, index=["Intercept", *terms])
+    natural = _natural_coefficients(coded.to_numpy(float), y, names, centers, halves)
+    return RSMResult(
+        names=names, anova=anova, coefficients_coded=coefs, coefficients_natural=natural,
+        r2=float(model.rsquared), adj_r2=float(model.rsquared_adj),
+        pred_r2=float(1 - press / tss) if math.isfinite(press) else -math.inf, press=press,
+        cv_percent=float(math.sqrt(mse) / y.mean() * 100), adeq_precision=adeq,
+        std_dev=float(math.sqrt(mse)), mean=float(y.mean()), lack_of_fit=lof,
+        centers=np.asarray(centers, float), halves=np.asarray(halves, float), model=model)
+
+
+def _natural_coefficients(coded, y, names, centers, halves) -> pd.Series:
+    """The same quadratic refitted on natural units (an exact reparametrisation)."""
+    nat = np.asarray(centers) + coded * np.asarray(halves)
+    X = sm.add_constant(quadratic_matrix(nat, names).to_numpy(), has_constant="add")
+    fit = sm.OLS(y, X).fit()
+    return pd.Series(fit.params, index=["Intercept", *quadratic_terms(names)])
+

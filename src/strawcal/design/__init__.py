@@ -1,0 +1,1 @@
+"""Coded experimental designs (pure: arrays in, arrays out)."""

@@ -1,0 +1,1 @@
+"""Calibration stages: design -> evaluate -> analyse -> write outputs."""

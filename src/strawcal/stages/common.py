@@ -1,0 +1,126 @@
+"""Shared stage plumbing: output files, responses from runs, figures."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from ..errors import AnalysisError, InputError  # noqa: E402
+from ..store import atomic_write_json, atomic_write_text  # noqa: E402
+
+SUMMARY = "summary.json"
+
+
+def write_csv(path: Path, df: pd.DataFrame) -> None:
+    atomic_write_text(path, df.to_csv(index=False, float_format="%.10g"))
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> None:
+    atomic_write_json(out / SUMMARY, _finite(summary))
+
+
+def _finite(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _finite(obj.item())
+    if isinstance(obj, np.ndarray):
+        return _finite(obj.tolist())
+    return obj
+
+
+def read_summary(stage_dir: Path, stage: str) -> dict[str, Any]:
+    path = Path(stage_dir) / SUMMARY
+    if not path.is_file():
+        raise InputError(f"{stage} results not found at {str(path)!r}; run `strawcal {stage}` first "
+                         f"or point --from at its output directory")
+    return json.loads(path.read_text())
+
+
+def results_table(design: pd.DataFrame, results: list[dict]) -> pd.DataFrame:
+    """Design rows joined with run outcomes; ``angle`` is NaN unless the run is ok."""
+    rows = []
+    for (_, d), r in zip(design.iterrows(), results, strict=True):
+        ok = r["status"] == "ok" and r.get("angle_deg") is not None
+        rows.append({**d.to_dict(), "angle": r["angle_deg"] if ok else math.nan,
+                     "angle_sd": r.get("angle_sd_deg") if ok else math.nan,
+                     "status": r["status"], "reason": r.get("reason", ""),
+                     "run_id": r.get("run_id", ""), "seed": r.get("seed"),
+                     "run_dir": r.get("run_dir", "")})
+    return pd.DataFrame(rows)
+
+
+def usable(table: pd.DataFrame, need: int, what: str) -> tuple[pd.DataFrame, list[str]]:
+    """Rows with an angle, and the description of dropped rows; error if too few remain."""
+    bad = table[table["angle"].isna()]
+    dropped = [f"run {int(r['run'])}: {r['status']} ({str(r.get('reason', ''))[:160]})"
+               for _, r in bad.iterrows()]
+    good = table[table["angle"].notna()].reset_index(drop=True)
+    if len(good) == 0:
+        dirs = ", ".join(str(d) for d in bad.get("run_dir", [])[:3])
+        raise AnalysisError(f"every run of the {what} failed; see the logs in {dirs}")
+    if len(good) < need:
+        raise AnalysisError(f"only {len(good)} of {len(table)} {what} runs gave an angle; the "
+                            f"analysis needs at least {need}. Dropped: {'; '.join(dropped)}")
+    return good, dropped
+
+
+def savefig(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def pareto_chart(effects: pd.Series, pvalues: pd.Series, alpha: float, path: Path, labels: dict):
+    order = effects.abs().sort_values(ascending=True).index
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    colors = ["tab:red" if pvalues[k] < alpha else "tab:gray" for k in order]
+    ax.barh([f"{k}: {labels.get(k, k)}" for k in order], effects[order].abs(), color=colors)
+    for i, k in enumerate(order):
+        ax.text(abs(effects[k]), i, f" {'+' if effects[k] >= 0 else '-'} (p={pvalues[k]:.3f})",
+                va="center", fontsize=8)
+    ax.set_xlabel("|effect| on the repose angle (deg, high minus low)")
+    ax.set_title(f"Plackett-Burman effects (red: p < {alpha:g})")
+    savefig(fig, path)
+
+
+def line_plot(x, ys: dict[str, Any], xlabel: str, ylabel: str, title: str, path: Path,
+              hline: float | None = None):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, y in ys.items():
+        ax.plot(x, y, marker="o", label=name)
+    if hline is not None:
+        ax.axhline(hline, color="k", ls="--", lw=1, label=f"target {hline:g}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    savefig(fig, path)
+
+
+def predicted_vs_actual(actual, predicted: dict[str, Any], path: Path, title: str):
+    fig, ax = plt.subplots(figsize=(4.8, 4.6))
+    lo = float(np.min([np.min(actual), *[np.min(p) for p in predicted.values()]]))
+    hi = float(np.max([np.max(actual), *[np.max(p) for p in predicted.values()]]))
+    pad = 0.05 * (hi - lo + 1e-9)
+    ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], "k--", lw=1)
+    for name, p in predicted.items():
+        ax.scatter(actual, p, label=name, s=22)
+    ax.set_xlabel("actual angle (deg)")
+    ax.set_ylabel("predicted angle (deg)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    savefig(fig, path)
