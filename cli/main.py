@@ -313,5 +313,67 @@ def ccd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, r
 
 
 
+
+@main.command()
+@campaign_options
+@handle_errors
+def campaign(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
+             quiet, responses, coded, out_dir):
+    """The whole chain: PB -> steepest ascent -> CCD -> optimum -> verification -> report."""
+    from strawcal.stages.chain import run_campaign
+
+    if responses:
+        raise ConfigError("campaign simulates every stage; replay CSVs with run-pb/steepest/ccd")
+    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                  retry_failed, quiet, None, out_dir, "") as s:
+        if out_dir:
+            s.campaign_dir = Path(out_dir)
+            s.evaluator.campaign_dir = s.campaign_dir
+        click.echo(f"campaign {s.campaign_dir} at fidelity {fidelity} "
+                   f"({s.evaluator.executor_kind} executor, backend {backend})", err=True)
+        out = run_campaign(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
+    click.echo(f"report: {out['report']} (and report.html)")
+
+
+@main.command()
+@campaign_options
+@click.option("--from", "ccd_dir", type=click.Path(file_okay=False), default=None,
+              help="CCD output directory (default: the campaign's ccd/).")
+@click.option("--seeds", "n_seeds", type=int, default=None, help="Verification seeds (default: config).")
+@handle_errors
+def verify(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
+           quiet, responses, coded, out_dir, ccd_dir, n_seeds):
+    """Simulate the calibrated optimum with fresh seeds."""
+    from strawcal.stages.chain import run_verify
+
+    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                  retry_failed, quiet, None, out_dir, "verify") as s:
+        v = run_verify(s.cfg, s.out, ccd_dir=Path(ccd_dir) if ccd_dir else s.campaign_dir / "ccd",
+                       evaluator=s.evaluator, n_seeds=n_seeds)
+    if "mean_angle_deg" in v:
+        click.echo(f"verified {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {v['n_ok']} "
+                   f"seeds ({v['relative_error_percent']:.2f} % from {v['target_angle_deg']} deg). "
+                   f"Outputs in {s.out}/")
+    else:
+        click.echo("no verification run gave an angle; see " + str(s.out / "summary.json"), err=True)
+        sys.exit(3)
+
+
+@main.command()
+@config_option
+@click.option("--name", default=None, help="Campaign name (default: the config's).")
+@click.option("--out", "campaign_dir", type=click.Path(file_okay=False), default=None,
+              help="Campaign folder (default: runs/<name>).")
+@handle_errors
+def report(config_path, name, campaign_dir):
+    """Write report/report.md and report.html from a campaign's stage folders."""
+    from strawcal.stages.chain import write_report
+
+    cfg = load(config_path)
+    d = Path(campaign_dir) if campaign_dir else Path("runs") / (name or cfg.campaign.name)
+    click.echo(f"report: {write_report(cfg, d)}")
+
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -199,6 +199,19 @@ def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = 
         polarity = "dark" if border.mean() > 0.5 else "light"
     mask = (1 - above) if polarity == "dark" else above
 
+    if base_row is None:
+        # a base plate seen in the image is a (nearly) full-width foreground band at the bottom
+        full = mask.mean(axis=1) > 0.9
+        r_ = mask.shape[0] - 1
+        while r_ > 0 and full[r_]:
+            r_ -= 1
+        if r_ < mask.shape[0] - 1:
+            base_row = r_
+    if base_row is not None:
+        if not 0 < base_row < mask.shape[0]:
+            raise InputError(f"--base-row {base_row} is outside the image region (0-{mask.shape[0] - 1})")
+        mask = mask.copy()
+        mask[base_row + 1:] = 0
     speck = min_speck_px if min_speck_px is not None else max(9, gray.size // 20000)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)

@@ -51,7 +51,7 @@ def target_family(f: Surrogate, k: int, target: float, *, bound: float = 1.0,
     # widen the reachable range with a few local optimisations from the extremes
     for sign in (1.0, -1.0):
         x0 = x[np.argmin(sign * y)]
-        r = optimize.minimize(lambda z: sign * f(z[None, :])[0], x0, bounds=[(-bound, bound)] * k)
+        r = optimize.minimize(lambda z, s=sign: s * f(z[None, :])[0], x0, bounds=[(-bound, bound)] * k)
         if sign > 0:
             lo = min(lo, float(r.fun))
         else:

@@ -13,14 +13,15 @@ from ..errors import AnalysisError
 
 
 def plackett_burman(n_factors: int) -> np.ndarray:
-    """A two-level PB design (rows = runs, -1/+1) with the fewest runs > n_factors.
+    """A two-level PB design (rows = runs, -1/+1): the fewest runs (a multiple of 4) that
+    leave at least one residual degree of freedom, i.e. runs >= n_factors + 2.
 
     For the paper's seven factors this is the 12-run design (pyDOE3 ``pbdesign(11)``,
     first seven columns), whose columns are orthogonal.
     """
     if not 2 <= n_factors <= 47:
         raise AnalysisError(f"a Plackett-Burman design needs 2-47 factors, got {n_factors}")
-    runs = 4 * (n_factors // 4 + 1)
+    runs = 4 * (-(-(n_factors + 2) // 4))
     return pyDOE3.pbdesign(runs - 1)[:, :n_factors].astype(float)
 
 

@@ -38,8 +38,15 @@ from .common import (
 
 def _simulate_design(config: Config, space: ParameterSpace, natural: np.ndarray,
                      evaluator: Evaluator, label: str) -> list[dict]:
+    """Common random numbers across the design (one seed), but replicated points (the CCD
+    centre) get successive seeds, so that replicates are independent runs (pure error)."""
     points = [dict(zip(space.codes, map(float, row), strict=True)) for row in natural]
-    seeds = [config.campaign.seed] * len(points)  # common random numbers across the design
+    seen: dict[tuple, int] = {}
+    seeds = []
+    for row in natural:
+        key = tuple(np.round(row, 12))
+        seeds.append(config.campaign.seed + seen.get(key, 0))
+        seen[key] = seen.get(key, 0) + 1
     return evaluator.evaluate(points, seeds, label)
 
 

@@ -1,0 +1,48 @@
+# strawcal batch campaigns. Each stage target depends on the previous stage's output
+# files, so `make -k campaign` resumes where it stopped (finished runs are reused).
+#   make run                       # the quick campaign of the default wheat-straw config
+#   make campaign CONFIG=my.toml CAMPAIGN=mine FIDELITY=quick JOBS=2
+PYTHON   ?= python3
+CONFIG   ?=
+CAMPAIGN ?= wheat_straw
+FIDELITY ?= quick
+JOBS     ?=
+EXTRA    ?=
+DIR      := runs/$(CAMPAIGN)
+ARGS     := $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN) --fidelity $(FIDELITY) $(if $(JOBS),--jobs $(JOBS)) $(EXTRA)
+
+.PHONY: setup test run campaign pb steepest ccd verify report clean-campaign
+
+setup:
+	bash .ci/setup
+
+test:
+	$(PYTHON) -m pytest -q
+
+run: campaign
+
+campaign: $(DIR)/report/report.md
+
+pb: $(DIR)/pb/summary.json
+steepest: $(DIR)/steepest/summary.json
+ccd: $(DIR)/ccd/summary.json
+verify: $(DIR)/verify/summary.json
+report: $(DIR)/report/report.md
+
+$(DIR)/pb/summary.json:
+	strawcal run-pb $(ARGS)
+
+$(DIR)/steepest/summary.json: $(DIR)/pb/summary.json
+	strawcal steepest $(ARGS)
+
+$(DIR)/ccd/summary.json: $(DIR)/steepest/summary.json
+	strawcal ccd $(ARGS)
+
+$(DIR)/verify/summary.json: $(DIR)/ccd/summary.json
+	strawcal verify $(ARGS)
+
+$(DIR)/report/report.md: $(DIR)/verify/summary.json
+	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
+
+clean-campaign:
+	rm -rf $(DIR)

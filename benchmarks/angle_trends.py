@@ -1,0 +1,50 @@
+"""Does the simulated angle rise with straw-straw rolling friction and surface energy?
+
+Runs real LIGGGHTS at one fidelity (default quick) over the Table 5 ranges of C and G, the
+other factors at their defaults, and prints a table. Usage:
+
+    python benchmarks/angle_trends.py [--fidelity quick] [--jobs 2] [--seeds 1]
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from strawcal.campaign import Evaluator
+from strawcal.config import load_config
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fidelity", default="quick")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--out", default="runs/bench_trends")
+    a = ap.parse_args()
+    cfg = load_config()
+    ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
+    C, G = cfg.space.factor("C"), cfg.space.factor("G")
+    points, labels = [], []
+    for c in (C.low, C.center, C.high):
+        points.append({"C": c, "G": 0.01})
+        labels.append(("C", c))
+    for g in (G.low, 0.02, 0.04):
+        points.append({"C": C.default, "G": g})
+        labels.append(("G", g))
+    pts = [p for p in points for _ in range(a.seeds)]
+    seeds = [cfg.campaign.seed + i for _ in points for i in range(a.seeds)]
+    t0 = time.perf_counter()
+    res = ev.evaluate(pts, seeds, "trends")
+    print(f"fidelity {a.fidelity}, {len(res)} runs in {time.perf_counter() - t0:.0f} s wall, jobs {a.jobs}")
+    print(f"{'varied':>6} {'value':>7} {'seed':>10} {'status':>9} {'image deg':>10} {'sd':>6} {'profile deg':>12} {'wall s':>7}")
+    for (name, v), p, r in zip([lab for lab in labels for _ in range(a.seeds)], pts, res, strict=True):
+        img = r.get("image") or {}
+        prof = r.get("profile") or {}
+        fmt = lambda x: f"{x:.2f}" if isinstance(x, float) else "-"  # noqa: E731
+        print(f"{name:>6} {v:7.3f} {r['seed']:>10} {r['status']:>9} {fmt(img.get('angle_deg')):>10} "
+              f"{fmt(img.get('sd_deg')):>6} {fmt(prof.get('angle_deg')):>12} {fmt(r.get('wall_time_s')):>7}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

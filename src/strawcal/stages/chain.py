@@ -1,0 +1,211 @@
+"""The whole calibration chain and its report.
+
+PB -> steepest ascent -> CCD (quadratic RSM, optimum) -> verification simulations at the
+optimum with fresh seeds -> report (Markdown and HTML). Every stage writes its files into
+``runs/<campaign>/<stage>/`` and reads the previous stage's files, so a stopped campaign
+resumes from the run store without redoing finished runs.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..campaign import Evaluator
+from ..cohesion import CONVERSION_TEXT
+from ..config import Config
+from ..errors import AnalysisError
+from .common import read_summary, write_summary
+from .doe import run_ccd, run_pb, run_steepest
+
+
+def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evaluator,
+               n_seeds: int | None = None) -> dict[str, Any]:
+    """Simulate the CCD optimum with fresh seeds; mean, sd and relative error to the target."""
+    ccd = read_summary(ccd_dir, "ccd")
+    opt = ccd["optimum"]
+    if not opt.get("reachable"):
+        raise AnalysisError(f"nothing to verify: {opt.get('message', 'no optimum')}")
+    params = opt["parameters"]
+    n = n_seeds or config.campaign.verification_seeds
+    seeds = [config.campaign.seed + 1000 + i for i in range(n)]  # fresh: not the design's seed
+    results = evaluator.evaluate([params] * n, seeds, "verification")
+    angles = np.array([r["angle_deg"] for r in results if r["status"] == "ok"
+                       and r.get("angle_deg") is not None], float)
+    target = config.campaign.target_angle_deg
+    summary: dict[str, Any] = {
+        "stage": "verify", "parameters": params, "seeds": seeds, "target_angle_deg": target,
+        "predicted_angle_deg": opt.get("predicted_angle_deg"),
+        "runs": [{"seed": r["seed"], "status": r["status"], "angle_deg": r.get("angle_deg"),
+                  "reason": r.get("reason", ""), "run_dir": r.get("run_dir", "")} for r in results],
+        "n_ok": int(angles.size),
+    }
+    if angles.size:
+        mean = float(angles.mean())
+        summary.update(mean_angle_deg=mean, sd_angle_deg=float(angles.std(ddof=1)) if angles.size > 1 else 0.0,
+                       relative_error_percent=abs(mean - target) / target * 100)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    write_summary(Path(out_dir), summary)
+    return summary
+
+
+def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
+                 log=lambda msg: None) -> dict[str, Any]:
+    """PB -> steepest -> CCD -> verify -> report, each stage into its own folder."""
+    d = Path(campaign_dir)
+    log("stage 1/5: Plackett-Burman screening")
+    pb = run_pb(config, d / "pb", evaluator=evaluator)
+    log(f"  significant: {', '.join(pb['significant']) or 'none'}")
+    factors = pb["significant"] or pb["ranking"][:3]
+    if not pb["significant"]:
+        log(f"  no factor is significant at p < {pb['alpha']}; following the top three {factors}")
+    log("stage 2/5: steepest ascent")
+    st = run_steepest(config, d / "steepest", pb_dir=d / "pb", factors=factors, evaluator=evaluator)
+    log(f"  best step {st['best_step']}: {st['best_angle_deg']:.2f} deg")
+    log("stage 3/5: central composite design")
+    try:
+        ccd = run_ccd(config, d / "ccd", steepest_dir=d / "steepest", evaluator=evaluator)
+        log(f"  R2 {ccd['r2']:.3f}, pred R2 {ccd['pred_r2']:.3f}")
+    except AnalysisError as exc:
+        log(f"  CCD analysis failed: {exc}")
+        ccd = None
+    verify = None
+    if ccd and ccd["optimum"].get("reachable"):
+        log("stage 4/5: verification at the optimum")
+        verify = run_verify(config, d / "verify", ccd_dir=d / "ccd", evaluator=evaluator)
+        if "mean_angle_deg" in verify:
+            log(f"  verified {verify['mean_angle_deg']:.2f} +- {verify['sd_angle_deg']:.2f} deg "
+                f"({verify['relative_error_percent']:.2f} % from the target)")
+    elif ccd:
+        log(f"  {ccd['optimum']['message']}")
+    log("stage 5/5: report")
+    report = write_report(config, d)
+    log(f"  {report}")
+    return {"pb": pb, "steepest": st, "ccd": ccd, "verify": verify, "report": str(report)}
+
+
+# --------------------------------------------------------------------------- report
+
+def _table(rows: list[dict], cols: list[str]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return "" if not math.isfinite(v) else f"{v:.4g}"
+        return "" if v is None else str(v)
+    head = "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
+    return head + "".join("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |\n" for r in rows)
+
+
+def _csv_rows(path: Path) -> list[dict]:
+    import pandas as pd
+    return pd.read_csv(path).to_dict("records") if path.is_file() else []
+
+
+def write_report(config: Config, campaign_dir: Path) -> Path:
+    """report/report.md and report/report.html from the stage folders present."""
+    d = Path(campaign_dir)
+    out = d / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    md = [f"# strawcal calibration report: {config.campaign.name}\n",
+          f"Target angle of repose: **{config.campaign.target_angle_deg} deg**. Config: `{config.source}`.\n",
+          f"Cohesion: {CONVERSION_TEXT}\n",
+          "## Inputs\n",
+          _table([{"code": f.code, "name": f.name, "low": f.low, "high": f.high, "default": f.default}
+                  for f in config.space.factors], ["code", "name", "low", "high", "default"]),
+          f"\nStraw: density {config.straw.density_kg_m3} kg/m3, E {config.straw.youngs_modulus_pa:.3g} Pa; "
+          f"cylinder {config.apparatus.cylinder_inner_diameter_mm} x {config.apparatus.cylinder_height_mm} mm "
+          f"lifted at {config.apparatus.lift_speed_m_s} m/s.\n"]
+    figures = []
+    failed_runs = []
+    for stage, title in (("pb", "Plackett-Burman screening"), ("steepest", "Steepest ascent"),
+                         ("ccd", "Central composite design"), ("verify", "Verification")):
+        sdir = d / stage
+        if not (sdir / "summary.json").is_file():
+            md.append(f"\n## {title}\n\nnot run.\n")
+            continue
+        s = json.loads((sdir / "summary.json").read_text())
+        md.append(f"\n## {title}\n")
+        res = _csv_rows(sdir / "results.csv")
+        for r in res:
+            if r.get("status") not in ("ok", "replayed", None):
+                failed_runs.append({"stage": stage, "run": r.get("run"), "status": r.get("status"),
+                                    "reason": str(r.get("reason", ""))[:200]})
+        if stage == "pb":
+            md.append(f"Significant at p < {s['alpha']}: **{', '.join(s['significant']) or 'none'}**; "
+                      f"ranking {' > '.join(s['ranking'])}.\n\n")
+            md.append(_table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"]))
+        elif stage == "steepest":
+            md.append(f"Best step {s['best_step']} ({s['best_angle_deg']:.2f} deg, "
+                      f"{s['best_relative_error_percent']:.2f} %).\n\n")
+            md.append(_table(s["steps"], [*s["factors"], "angle", "relative_error_percent", "status"]))
+        elif stage == "ccd":
+            md.append(f"R2 {s['r2']:.4f}, adjusted R2 {s['adj_r2']:.4f}, predicted R2 {s['pred_r2']:.4f}, "
+                      f"C.V. {s['cv_percent']:.3f} %, adequate precision {s['adeq_precision']:.2f}.\n\n"
+                      f"`{s['equation_coded']}` (coded)\n\n`{s['equation_natural']}` (natural)\n\n")
+            md.append(_table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"]))
+            opt = s["optimum"]
+            if opt.get("reachable"):
+                md.append("\nCalibrated parameters (" + opt["rule"] + "):\n\n" + _table(
+                    [{"parameter": k, "value": v} for k, v in opt["parameters"].items()],
+                    ["parameter", "value"]))
+                md.append(f"\nPredicted {opt['predicted_angle_deg']:.2f} deg; the target surface "
+                          f"holds {opt['family']['n_points']} sampled points with ranges "
+                          + ", ".join(f"{k} {v[0]:.4g}-{v[1]:.4g}" for k, v in opt["family"]["ranges"].items())
+                          + ".\n")
+            else:
+                md.append(f"\n{opt.get('message')}\n")
+        elif stage == "verify":
+            if "mean_angle_deg" in s:
+                md.append(f"At the calibrated parameters, {s['n_ok']} fresh seeds give **"
+                          f"{s['mean_angle_deg']:.2f} +- {s['sd_angle_deg']:.2f} deg**, "
+                          f"{s['relative_error_percent']:.2f} % from the target "
+                          f"{s['target_angle_deg']} deg (model predicted {s['predicted_angle_deg']:.2f}).\n\n")
+            md.append(_table(s["runs"], ["seed", "status", "angle_deg", "reason"]))
+        for png in sorted(sdir.glob("*.png")):
+            rel = Path("..") / stage / png.name
+            md.append(f"\n![{png.stem}]({rel.as_posix()})\n")
+            figures.append(rel)
+    md.append("\n## Failed runs\n\n" + (_table(failed_runs, ["stage", "run", "status", "reason"])
+                                          if failed_runs else "none.\n"))
+    text = "".join(md)
+    (out / "report.md").write_text(text)
+    (out / "report.html").write_text(_html(text, config.campaign.name))
+    return out / "report.md"
+
+
+def _html(markdown: str, title: str) -> str:
+    """A small Markdown subset (headings, tables, images, paragraphs) as standalone HTML."""
+    body, in_table = [], False
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if set("".join(cells)) <= set("-"):
+                continue
+            if not in_table:
+                body.append("<table>")
+                in_table = True
+                body.append("<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells) + "</tr>")
+            else:
+                body.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
+            continue
+        if in_table:
+            body.append("</table>")
+            in_table = False
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+        elif line.startswith("!["):
+            alt, src = line[2:].split("](")
+            body.append(f'<p><img src="{html.escape(src.rstrip(")"))}" alt="{html.escape(alt)}" width="640"></p>')
+        elif line.strip():
+            body.append(f"<p>{html.escape(line).replace('**', '')}</p>")
+    if in_table:
+        body.append("</table>")
+    style = "body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}" \
+            "td,th{border:1px solid #999;padding:2px 6px;font-size:90%}"
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")

@@ -1,0 +1,28 @@
+"""Python-callable backends for campaign tests (importable as tests.backends)."""
+
+import os
+import time
+from pathlib import Path
+
+from strawcal.standin import paper_response
+
+
+def counting(parameters, seed):
+    """The paper stand-in, logging every call to $STRAWCAL_TEST_CALLS (one line per call)."""
+    log = os.environ.get("STRAWCAL_TEST_CALLS")
+    if log:
+        with open(log, "a") as fh:
+            fh.write(f"{sorted(parameters.items())} {seed}\n")
+    time.sleep(float(os.environ.get("STRAWCAL_TEST_SLEEP", "0")))
+    return paper_response(parameters, seed)
+
+
+def flaky(parameters, seed):
+    """Fails for high straw-straw restitution, like a crashing simulation."""
+    if parameters["restitution_straw_straw"] > 0.3:
+        raise RuntimeError("simulated crash")
+    return paper_response(parameters, seed)
+
+
+def calls(path: Path) -> list[str]:
+    return path.read_text().splitlines() if path.exists() else []

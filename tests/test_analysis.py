@@ -1,0 +1,160 @@
+"""Golden tests against the paper's tables, and analytic responses with known answers."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from strawcal_cli.main import main
+
+from strawcal.analysis.models import fit_rsm, pb_anova
+from strawcal.design.doe import central_composite, plackett_burman, steepest_ascent_path
+from strawcal.errors import AnalysisError, InputError
+from strawcal.stages.doe import run_ccd, run_pb, run_steepest
+
+
+def test_pb_replay_reproduces_table7(config, paper, tmp_path):
+    s = run_pb(config, tmp_path, responses=paper / "table6_pb.csv", coded=True)
+    a = pd.read_csv(tmp_path / "anova.csv").set_index("source")
+    assert list(pd.read_csv(tmp_path / "anova.csv").columns) == ["source", "sum_sq", "df", "mean_sq", "F", "p"]
+    # Table 7 as printed (its model mean square 34.64 is a typo for 34.46 = 241.21 / 7)
+    assert a.loc["Model", "sum_sq"] == pytest.approx(241.21, abs=0.005)
+    assert a.loc["Model", "mean_sq"] == pytest.approx(34.46, abs=0.005)
+    assert a.loc["Model", "F"] == pytest.approx(6.52, abs=0.005)
+    assert a.loc["Model", "p"] == pytest.approx(0.0446, abs=0.00005)
+    printed = {"A": (1.44, 0.2716, 0.6298), "B": (0.2107, 0.0399, 0.8515), "C": (115.51, 21.86, 0.0095),
+               "D": (0.7651, 0.1448, 0.7229), "E": (42.23, 7.99, 0.0475), "F": (0.5167, 0.0978, 0.7701),
+               "G": (80.55, 15.25, 0.0175)}
+    for code, (ss, f, p) in printed.items():
+        assert a.loc[code, "sum_sq"] == pytest.approx(ss, abs=0.006)
+        assert a.loc[code, "F"] == pytest.approx(f, abs=0.006)
+        assert a.loc[code, "p"] == pytest.approx(p, abs=0.00006)
+    assert s["significant"] == ["C", "G", "E"]  # the paper's ranking 1, 2, 3
+    assert (tmp_path / "pareto.png").stat().st_size > 1000
+
+
+def test_ccd_replay_reproduces_table11_and_section33(config, paper, tmp_path):
+    s = run_ccd(config, tmp_path, responses=paper / "table10_ccd.csv", coded=True, factors=["C", "E", "G"])
+    a = pd.read_csv(tmp_path / "anova.csv").set_index("source")
+    printed = {"Model": (31.12, 9, 64.26), "C": (3.65, 1, 67.80), "E": (14.72, 1, 273.62),
+               "G": (0.0156, 1, 0.2897), "CE": (0.5408, 1, 10.05), "CG": (3.84, 1, 71.30),
+               "EG": (5.02, 1, 93.38), "C^2": (0.0075, 1, 0.1397), "E^2": (0.0822, 1, 1.53),
+               "G^2": (3.25, 1, 60.33)}
+    for src, (ss, df, f) in printed.items():
+        assert a.loc[src, "sum_sq"] == pytest.approx(ss, abs=0.006)
+        assert a.loc[src, "df"] == df
+        assert a.loc[src, "F"] == pytest.approx(f, abs=0.006)
+    assert a.loc["Residual", "sum_sq"] == pytest.approx(0.6995, abs=0.00006)
+    assert a.loc["Lack of Fit", "sum_sq"] == pytest.approx(0.2139, abs=0.00006)
+    assert a.loc["Lack of Fit", "F"] == pytest.approx(0.7048, abs=0.0001)
+    assert a.loc["Lack of Fit", "p"] == pytest.approx(0.6360, abs=0.00006)
+    assert a.loc["Pure Error", "sum_sq"] == pytest.approx(0.4856, abs=0.00006)
+    assert a.loc["Cor Total", "sum_sq"] == pytest.approx(31.82, abs=0.006)
+    assert a.loc["CE", "p"] == pytest.approx(0.0074, abs=0.00006)
+    assert a.loc["G", "p"] == pytest.approx(0.5995, abs=0.00006)
+    assert s["r2"] == pytest.approx(0.9780, abs=0.00005)
+    assert s["adj_r2"] == pytest.approx(0.9628, abs=0.00005)
+    assert s["pred_r2"] == pytest.approx(0.9295, abs=0.00005)
+    assert s["cv_percent"] == pytest.approx(0.555, abs=0.0005)
+    assert s["adeq_precision"] == pytest.approx(27.3389, abs=0.00005)
+    c = s["coefficients_coded"]
+    # the regression formula of section 3.3
+    for term, v in {"Intercept": 42.10, "C": 0.5169, "E": 1.04, "G": 0.0338, "CE": -0.26,
+                    "CG": 0.6925, "EG": -0.7925, "C^2": 0.0218, "E^2": -0.0719, "G^2": -0.452}.items():
+        assert c[term] == pytest.approx(v, abs=0.005 if abs(v) > 1 else 0.00051)
+    opt = s["optimum"]
+    assert opt["reachable"] and opt["predicted_angle_deg"] == pytest.approx(42.3, abs=0.01)
+    lo, hi = opt["best"]["prediction_interval_95"]
+    assert lo < 42.3 < hi
+    for name in ("perturbation", "predicted_vs_actual", "surface_CE", "surface_CG", "surface_EG"):
+        assert (tmp_path / f"{name}.png").is_file()
+
+
+def test_steepest_replay_picks_step_2_and_the_papers_ccd_region(config, paper, tmp_path):
+    s = run_steepest(config, tmp_path, factors=["C", "E", "G"], responses=paper / "table8_steepest_ascent.csv")
+    assert s["best_step"] == 2
+    assert s["best_relative_error_percent"] == pytest.approx(1.89, abs=0.005)
+    reg = s["ccd_region"]
+    # Table 9: +-1 at 0.155/0.185, 0.44/0.46, 0.02/0.04
+    assert reg["C"]["center"] == pytest.approx(0.17) and reg["C"]["half_range"] == pytest.approx(0.015)
+    assert reg["E"]["half_range"] == pytest.approx(0.01) and reg["G"]["half_range"] == pytest.approx(0.01)
+
+
+def test_analytic_quadratic_is_recovered():
+    rng = np.random.default_rng(3)
+    X, kinds = central_composite(3, 6)
+    truth = {"Intercept": 40.0, "x": 1.5, "y": -0.8, "z": 0.3, "xy": 0.4, "xz": -0.2, "yz": 0.1,
+             "x^2": -0.5, "y^2": 0.25, "z^2": 0.0}
+    def f(p):
+        x, y, z = p.T
+        return (40 + 1.5 * x - 0.8 * y + 0.3 * z + 0.4 * x * y - 0.2 * x * z + 0.1 * y * z
+                - 0.5 * x**2 + 0.25 * y**2)
+    Xr = np.vstack([X, X])
+    yv = f(Xr) + rng.normal(0, 0.05, len(Xr))
+    res = fit_rsm(pd.DataFrame(Xr, columns=["x", "y", "z"]), yv, np.zeros(3), np.ones(3))
+    for k, v in truth.items():
+        assert res.coefficients_coded[k] == pytest.approx(v, abs=0.05)
+    assert kinds.count("centre") == 6 and kinds.count("axial") == 6 and kinds.count("factorial") == 8
+
+
+def test_pb_recovers_main_effects():
+    D = plackett_burman(7)
+    assert D.shape == (12, 7)
+    assert np.allclose(D.T @ D, 12 * np.eye(7))  # orthogonal columns
+    rng = np.random.default_rng(0)
+    y = 40 + D @ np.array([0.1, 0, 3, 0, 1.5, 0, 2]) + rng.normal(0, 0.1, 12)
+    res = pb_anova(pd.DataFrame(D, columns=list("ABCDEFG")), y, 0.1)
+    assert res.ranking[:3] == ["C", "G", "E"]
+    assert res.effects["C"] == pytest.approx(6.0, abs=0.2)
+    assert set(res.significant) >= {"C", "G", "E"}
+
+
+def test_steepest_path_modes():
+    p = steepest_ascent_path(np.array([2.0, -1.0]), 3, "paper")
+    assert p.tolist() == [[-1, 1], [0, 0], [1, -1]]
+    g = steepest_ascent_path(np.array([2.0, -1.0]), 3, "gradient", step_coded=0.5)
+    assert g[2].tolist() == [1.0, -0.5]
+
+
+def test_bad_responses_files(config, paper, tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("A,B,angle\n1,1,40\n")
+    with pytest.raises(InputError, match="lacks the column"):
+        run_ccd(config, tmp_path / "o", responses=bad, factors=["C", "E", "G"])
+    bad.write_text("C,E,G,angle\n0.1,0.4,x,40\n")
+    with pytest.raises(InputError, match=r"column 'G' has non-numeric cells \(line 2\)"):
+        run_ccd(config, tmp_path / "o", responses=bad, factors=["C", "E", "G"])
+    few = tmp_path / "few.csv"
+    pd.read_csv(paper / "table10_ccd.csv").head(8).to_csv(few, index=False)
+    with pytest.raises(AnalysisError, match="too few|singular|gave an angle"):
+        run_ccd(config, tmp_path / "o", responses=few, coded=True, factors=["C", "E", "G"])
+    const = tmp_path / "const.csv"
+    d = pd.read_csv(paper / "table6_pb.csv")
+    d["angle"] = 40.0
+    d.to_csv(const, index=False)
+    with pytest.raises(AnalysisError, match="constant"):
+        run_pb(config, tmp_path / "o", responses=const, coded=True)
+    sing = tmp_path / "sing.csv"
+    d = pd.read_csv(paper / "table6_pb.csv")
+    d["B"] = d["A"]
+    d.to_csv(sing, index=False)
+    with pytest.raises(AnalysisError, match="singular"):
+        run_pb(config, tmp_path / "o", responses=sing, coded=True)
+
+
+def test_failed_runs_are_dropped_and_named(config, paper, tmp_path):
+    d = pd.read_csv(paper / "table10_ccd.csv")
+    d.loc[[2, 7], "angle"] = np.nan
+    f = tmp_path / "nan.csv"
+    d.to_csv(f, index=False)
+    s = run_ccd(config, tmp_path / "o", responses=f, coded=True, factors=["C", "E", "G"])
+    assert s["n_used"] == 21
+    assert s["dropped"] == ["line 4: empty angle", "line 9: empty angle"]
+
+
+def test_cli_replay_and_error_exit_codes(paper, tmp_path):
+    r = CliRunner().invoke(main, ["run-pb", "--responses", str(paper / "table6_pb.csv"), "--coded",
+                                  "--out", str(tmp_path / "pb")])
+    assert r.exit_code == 0, r.output
+    assert "significant at p < 0.1: C, G, E" in r.output
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(tmp_path / "missing.csv"), "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "does not exist" in r.output

@@ -1,0 +1,99 @@
+"""Run store, resume, lock, failures as data, executors (Python-callable backend)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from strawcal_cli.main import main
+
+from strawcal.campaign import CampaignLock, Evaluator
+from strawcal.errors import CampaignLockedError
+from strawcal.stages.doe import run_pb
+from tests.backends import calls
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_rerun_reuses_finished_runs(config, tmp_path, monkeypatch):
+    log = tmp_path / "calls.txt"
+    monkeypatch.setenv("STRAWCAL_TEST_CALLS", str(log))
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:counting", jobs=2)
+    s1 = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    assert len(calls(log)) == 12
+    s2 = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    assert len(calls(log)) == 12  # nothing run twice
+    assert s1["effects"] == s2["effects"]
+
+
+def test_failures_are_recorded_and_dropped(config, tmp_path):
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:flaky", jobs=2)
+    with pytest.raises(Exception, match="only 6 of 12"):
+        run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    results = [json.loads(p.read_text()) for p in (tmp_path / "c" / "runs").glob("*/result.json")]
+    failed = [r for r in results if r["status"] == "failed"]
+    assert len(failed) == 6 and all("simulated crash" in r["reason"] for r in failed)
+    assert (tmp_path / "c" / "pb" / "results.csv").read_text().count("simulated crash") == 6
+
+
+def test_lock_refuses_a_second_process(tmp_path):
+    with CampaignLock(tmp_path):
+        code = ("from strawcal.campaign import CampaignLock; import sys\n"
+                f"CampaignLock(__import__('pathlib').Path({str(tmp_path)!r})).__enter__()")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert r.returncode != 0 and "is in use by pid" in r.stderr
+    with CampaignLock(tmp_path):
+        pass
+    with CampaignLock(tmp_path), pytest.raises(CampaignLockedError):
+        # flock is per open file: a second open in the same process conflicts too
+        CampaignLock(tmp_path).__enter__()
+
+
+def test_sigkill_midway_then_resume_loses_and_repeats_nothing(tmp_path):
+    log = tmp_path / "calls.txt"
+    env = {**os.environ, "STRAWCAL_TEST_CALLS": str(log), "STRAWCAL_TEST_SLEEP": "0.4",
+           "PYTHONPATH": str(ROOT)}
+    argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--backend",
+            "python:tests.backends:counting", "--jobs", "1", "--name", "k", "--quiet"]
+    p = subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    deadline = time.time() + 60
+    while len(calls(log)) < 5 and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    done_before = {json.loads(f.read_text())["run_id"] for f in (tmp_path / "runs/k/runs").glob("*/result.json")}
+    assert 3 <= len(done_before) < 12
+    n_calls_before = len(calls(log))
+    env["STRAWCAL_TEST_SLEEP"] = "0"
+    r = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    runs = list((tmp_path / "runs/k/runs").glob("*/result.json"))
+    assert len(runs) == 12
+    # the resumed process ran only the missing runs (at most the one killed mid-way extra)
+    assert len(calls(log)) - n_calls_before == 12 - len(done_before)
+    assert "reused" in r.stderr
+
+
+def test_dask_local_cluster_runs_a_stage(config, tmp_path):
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:counting",
+                   executor="dask", jobs=2)
+    s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    assert s["n_used"] == 12
+
+
+def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["campaign", "--backend", "python:strawcal.standin:paper_response",
+                                  "--name", "s", "--quiet"])
+    assert r.exit_code == 0, r.output
+    rep = (tmp_path / "runs/s/report/report.md").read_text()
+    assert "Calibrated parameters" in rep and "fresh seeds give" in rep
+    assert (tmp_path / "runs/s/report/report.html").is_file()
+    v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
+    assert abs(v["mean_angle_deg"] - 42.3) < 1.0

@@ -1,0 +1,51 @@
+"""Integration tests on the real `liggghts` binary at tiny fidelity (never skipped in CI)."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+from strawcal_cli.main import main
+
+from strawcal.deck import RunSpec, deck_context, render_deck
+from strawcal.runner import run_liggghts
+
+pytestmark = pytest.mark.liggghts
+
+
+def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
+    out = tmp_path / "tiny"
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7",
+                                  "--set", "G=0.015", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "ok", res["reason"]
+    assert 5 < res["angle_deg"] < 85
+    for key in ("reason", "parameters", "seed", "fidelity", "n_particles", "simulated_time_s",
+                "wall_time_s", "angle_sd_deg"):
+        assert key in res
+    assert res["n_particles"] > 200 and res["simulated_time_s"] > 0.3
+    assert res["parameters"]["jkr_surface_energy"] == 0.015
+    assert res["profile"]["n_valid_sectors"] >= 1
+    assert res["image"]["n_flanks"] >= 4
+    # the image and the geometric angle are both reported; they must be in the same range
+    assert abs(res["image"]["angle_deg"] - res["profile"]["angle_deg"]) < 25
+    assert len(list((out / "views").glob("view_*.png"))) == 4
+    for f in ("in.repose", "log.liggghts", "final.dump", "filled.dump", "tube.stl", "README.md"):
+        assert (out / f).is_file()
+
+
+def test_same_inputs_give_the_same_deck_byte_for_byte(config):
+    spec = RunSpec({"jkr_surface_energy": 0.02}, 3, "tiny")
+    a = render_deck(deck_context(config, spec, "x")[0])
+    b = render_deck(deck_context(config, spec, "x")[0])
+    assert a == b
+    assert render_deck(deck_context(config, RunSpec({}, 4, "tiny"), "x")[0]) != a
+    assert "soft_particles  yes" in a and "hard_particles  yes" in a and "cohesion sjkr" in a
+    assert "orientation random" in a and "shell" not in a
+
+
+def test_a_deck_liggghts_rejects_is_a_failed_run(liggghts, tmp_path):
+    (tmp_path / "in.bad").write_text("units si\nfix nonsense all no_such_style 1\n")
+    out = run_liggghts(tmp_path, "in.bad", timeout_s=60)
+    assert out.status == "failed"
+    assert "LIGGGHTS error" in out.reason
