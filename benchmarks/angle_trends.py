@@ -38,7 +38,7 @@ def main():
     res = ev.evaluate(pts, seeds, "trends")
     print(f"fidelity {a.fidelity}, {len(res)} runs in {time.perf_counter() - t0:.0f} s wall, jobs {a.jobs}")
     print(f"{'varied':>6} {'value':>7} {'seed':>10} {'status':>9} {'image deg':>10} {'sd':>6} {'profile deg':>12} {'wall s':>7}")
-    for (name, v), p, r in zip([lab for lab in labels for _ in range(a.seeds)], pts, res, strict=True):
+    for (name, v), _p, r in zip([lab for lab in labels for _ in range(a.seeds)], pts, res, strict=True):
         img = r.get("image") or {}
         prof = r.get("profile") or {}
         fmt = lambda x: f"{x:.2f}" if isinstance(x, float) else "-"  # noqa: E731

@@ -6,9 +6,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.test_profile import synthetic_pile  # noqa: E402
-
 from strawcal.profile import extract_profile  # noqa: E402
+from tests.test_profile import synthetic_pile  # noqa: E402
 
 
 def main():

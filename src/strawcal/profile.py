@@ -98,7 +98,7 @@ def isodata_threshold(gray: np.ndarray, tol: float = 0.5) -> float:
     Hand-written (a few lines on a 256-bin histogram) because scikit-image is not a
     dependency; ``otsu`` is the OpenCV alternative.
     """
-    hist = np.bincount(gray.ravel(), minlength=256).astype(float)
+    hist = cv2.calcHist([np.ascontiguousarray(gray)], [0], None, [256], [0, 256]).ravel().astype(float)
     levels = np.arange(256, dtype=float)
     t = float((hist * levels).sum() / hist.sum())
     for _ in range(256):
@@ -113,17 +113,6 @@ def isodata_threshold(gray: np.ndarray, tol: float = 0.5) -> float:
             break
         t = new
     return t
-
-
-def _fill_holes(mask: np.ndarray) -> np.ndarray:
-    """imfill: background regions not connected to the image border become foreground."""
-    inv = (mask == 0).astype(np.uint8)
-    n, labels = cv2.connectedComponents(inv, connectivity=4)
-    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
-    holes = ~np.isin(labels, border) & (inv > 0)
-    out = mask.copy()
-    out[holes] = 1
-    return out
 
 
 def _fit_flank(xs: np.ndarray, ys: np.ndarray, side: str) -> FlankFit:
@@ -215,39 +204,44 @@ def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = 
     speck = min_speck_px if min_speck_px is not None else max(9, gray.size // 20000)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    if n <= 1:
+    # External contours: tracing outlines is much cheaper than labelling every pixel, and
+    # filling the chosen outline fills its holes (imfill) in the same step.
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
         raise MeasurementError("no pile found: thresholding left no foreground")
-    bottoms = stats[1:, cv2.CC_STAT_TOP] + stats[1:, cv2.CC_STAT_HEIGHT] - 1
-    areas = stats[1:, cv2.CC_STAT_AREA]
+    boxes = np.array([cv2.boundingRect(c) for c in contours])
+    bottoms = boxes[:, 1] + boxes[:, 3] - 1
+    areas = np.array([cv2.contourArea(c) + len(c) for c in contours])
     lowest = bottoms.max() if base_row is None else base_row
     touching = np.where((bottoms >= lowest - max(2, gray.shape[0] // 100)) & (areas >= speck))[0]
     if touching.size == 0:
         raise MeasurementError("no pile found touching the base line")
-    label = 1 + touching[np.argmax(areas[touching])]
-    pile = (labels == label).astype(np.uint8)
-    pile = _fill_holes(pile)
-    if pile.sum() < 50:
+    best = int(touching[np.argmax(areas[touching])])
+    pile = np.zeros_like(mask)
+    cv2.drawContours(pile, contours, best, 1, thickness=cv2.FILLED)
+    if base_row is not None:
+        pile[base_row + 1:] = 0
+    if areas[best] < 50:
         raise MeasurementError("no pile found: the largest object touching the base is a speck")
 
-    rows = np.where(pile.any(axis=1))[0]
-    top_row = int(rows.min())
-    base = int(rows.max()) if base_row is None else int(base_row)
+    bx, by, bw, bh = (int(v) for v in boxes[best])
+    top_row = by
+    base = by + bh - 1 if base_row is None else int(base_row)
     if top_row == 0:
         raise MeasurementError("the pile is cut by the top image border; widen the image or ROI")
     cols_at_base = np.where(pile[base])[0] if base < pile.shape[0] else np.array([])
-    if pile[:, 0].any() or pile[:, -1].any():
+    if bx == 0 or bx + bw >= pile.shape[1]:
         raise MeasurementError("the pile is cut by the left or right image border; widen the ROI")
     height = base - top_row
     if height < 10:
         raise MeasurementError(f"the pile is only {height} px high; use a larger image or ROI")
 
-    sub = pile[top_row:base + 1].astype(bool)
+    sub = pile[top_row:base + 1, bx:bx + bw].astype(bool)
     has = sub.any(axis=1)
     ys = np.arange(top_row, base + 1, dtype=float)[has]
-    lefts = np.argmax(sub, axis=1)[has].astype(float)
+    lefts = bx + np.argmax(sub, axis=1)[has].astype(float)
     # outer pixel edge on the right, symmetric with the left one
-    rights = (sub.shape[1] - np.argmax(sub[:, ::-1], axis=1))[has].astype(float)
+    rights = bx + (sub.shape[1] - np.argmax(sub[:, ::-1], axis=1))[has].astype(float)
     hgt = base - ys
     sel = (hgt >= band[0] * height) & (hgt <= band[1] * height)
     if sel.sum() < 3:
