@@ -375,5 +375,98 @@ def report(config_path, name, campaign_dir):
 
 
 
+
+@main.command("pso-bp")
+@config_option
+@click.option("--responses", type=click.Path(dir_okay=False), default=None,
+              help="CCD data (factor columns + angle [+ point_type]); default: the campaign's CCD.")
+@click.option("--coded", is_flag=True, help="The responses' factor levels are coded.")
+@click.option("--factors", default=None, help="Factors to use, e.g. C,E,G (default: all in the file).")
+@click.option("--name", default=None, help="Campaign name (default: the config's).")
+@click.option("--target", type=float, default=None, help="Target angle (default: config, 42.3).")
+@click.option("--seed", type=int, default=None, help="Seed of split, PSO and training.")
+@click.option("--hidden", default="7", show_default=True, help="Hidden layer sizes, e.g. 7 or 8,4.")
+@click.option("--trainer", type=click.Choice(["lm", "adam"]), default="lm", show_default=True,
+              help="Fine-tuning after PSO: Levenberg-Marquardt (trainlm) or Adam with dropout.")
+@out_option
+@handle_errors
+def pso_bp_cmd(config_path, responses, coded, factors, name, target, seed, hidden, trainer, out_dir):
+    """PSO-trained BP network, inverse PSO to the target, and a cross-validated comparison
+    of RSM, PSO-BP and a Gaussian process."""
+    from strawcal.stages.doe import parse_factors
+    from strawcal.stages.psobp import run_pso_bp
+    from strawcal.surrogate.bpnn import BPSettings
+
+    try:
+        sizes = tuple(int(v) for v in hidden.split(","))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1 or max(sizes) > 256:
+        raise ConfigError(f"--hidden {hidden!r} must be layer sizes 1-256 separated by commas, e.g. 7")
+    cfg = load(config_path)
+    campaign_dir = Path("runs") / (name or cfg.campaign.name)
+    out = Path(out_dir) if out_dir else campaign_dir / "pso-bp"
+    s = run_pso_bp(cfg, out, responses=Path(responses) if responses else None, coded=coded,
+                   ccd_dir=campaign_dir / "ccd", factors=parse_factors(factors), target=target,
+                   seed=seed, settings=BPSettings(hidden=sizes, trainer=trainer))
+    m = s["metrics"]
+    click.echo("PSO-BP  " + "  ".join(f"{k}: R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in m.items()))
+    click.echo("cross-validation (LOO RMSE / Q2, k-fold RMSE):")
+    for k, v in s["cross_validation"].items():
+        click.echo(f"  {k:7s} {v['loo_rmse']:.4f} / {v['loo_q2']:.4f}, {v['kfold_rmse']:.4f}"
+                   + ("   <- recommended" if k == s["recommended_model"] else ""))
+    o = s["optimum"]
+    click.echo(f"optimum ({o['model']}): " + ", ".join(f"{k}={v:.4g}" for k, v in o["parameters"].items())
+               + f" -> {o['predicted_angle_deg']:.3f} deg; PSO-BP's own: "
+               + ", ".join(f"{k}={v:.4g}" for k, v in s["optimum_pso_bp"]["parameters"].items()))
+    click.echo(f"{s['wall_time_s']:.1f} s. Outputs in {out}/ (network: {s['model_file']})")
+
+
+@main.command()
+@click.argument("model", type=click.Path(dir_okay=False))
+@click.argument("points", nargs=-1, metavar="NAME=VALUE...")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
+              help="A CSV of points (one column per model input, by name or code).")
+@handle_errors
+def predict(model, points, csv_path):
+    """Predict angles with a trained PSO-BP network (model.pt of `strawcal pso-bp`)."""
+    import numpy as np
+    import pandas as pd
+
+    from strawcal.config import parse_value
+    from strawcal.space import ParameterSpace
+    from strawcal.surrogate.bpnn import load_bp
+
+    m = load_bp(model)
+    code_of = {n: c for n, (c, _, _) in ParameterSpace.KNOWN.items()}
+    if csv_path:
+        df = pd.read_csv(csv_path)
+        df = df.rename(columns={code_of[n]: n for n in m.names if code_of.get(n) in df.columns})
+        missing = [n for n in m.names if n not in df.columns]
+        if missing:
+            raise ConfigError(f"{csv_path}: missing column(s) {', '.join(missing)}")
+        X = df[m.names].to_numpy(float)
+    else:
+        vals = {}
+        for item in points:
+            if "=" not in item:
+                raise ConfigError(f"{item!r} must look like NAME=VALUE")
+            k, v = item.split("=", 1)
+            k = next((n for n in m.names if k in (n, code_of.get(n))), None) or k
+            vals[k] = parse_value(v)
+        missing = [n for n in m.names if n not in vals]
+        if missing:
+            raise ConfigError(f"give a value for {', '.join(missing)} (the model's inputs)")
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in vals.values()):
+            raise ConfigError("every input must be a number")
+        X = np.array([[float(vals[n]) for n in m.names]])
+    for row, y in zip(X, m.predict(X), strict=True):
+        outside = (row < m.x_min) | (row > m.x_max)
+        note = "  (outside the training range: extrapolation)" if outside.any() else ""
+        click.echo(", ".join(f"{n}={v:.4g}" for n, v in zip(m.names, row, strict=True))
+                   + f" -> {y:.3f} deg{note}")
+
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,0 +1,205 @@
+"""The PSO-BP stage (paper section 4) with an honest comparison of surrogates.
+
+Data: a responses CSV (e.g. the paper's Table 10) or a campaign's CCD results. Trains the
+PSO-BP network on a stratified 17/3/3 split, reports R and MSE per set, cross-validates the
+quadratic RSM, the PSO-BP network and a Gaussian process (LOO and k-fold), recommends the
+model with the smallest LOO RMSE, and inverts the models with a second PSO to the target.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from ..config import Config
+from ..errors import AnalysisError, InputError
+from ..responses import read_responses
+from ..surrogate.bpnn import BPSettings, settings_json, train_pso_bp
+from ..surrogate.compare import bp_fitter, cross_validate, fit_gp, fit_quadratic, stratified_split
+from ..surrogate.pso import PSOSettings, pso_minimize
+from .common import predicted_vs_actual, savefig, write_csv, write_summary
+
+
+def _point_types(coded: np.ndarray) -> list[str]:
+    kinds = []
+    for row in coded:
+        if np.allclose(row, 0, atol=1e-6):
+            kinds.append("centre")
+        elif np.all(np.isclose(np.abs(row), 1, atol=1e-3)):
+            kinds.append("factorial")
+        else:
+            kinds.append("axial")
+    return kinds
+
+
+def load_ccd_data(config: Config, *, responses: Path | None, coded: bool, ccd_dir: Path | None,
+                  factors: list[str] | None):
+    """Natural inputs, angles, point types and factor codes from a CSV or a CCD folder."""
+    if responses is None:
+        if ccd_dir is None or not (Path(ccd_dir) / "results.csv").is_file():
+            raise InputError("no data: give --responses FILE.csv or run `strawcal ccd` first "
+                             f"(looked for {Path(ccd_dir or '.') / 'results.csv'})")
+        responses = Path(ccd_dir) / "results.csv"
+        table = pd.read_csv(responses)
+        factors = factors or [c[:-6] for c in table.columns if c.endswith("_coded")]
+        coded = False
+    resp = read_responses(responses, config.space, coded=coded, factors=factors)
+    codes = list(resp.natural.columns)
+    if "point_type" in resp.extra:
+        kinds = [str(k) for k in resp.extra["point_type"]]
+    else:
+        nat = resp.natural.to_numpy(float)
+        mid = 0.5 * (nat.min(axis=0) + nat.max(axis=0))
+        half = np.array([np.min(np.abs(np.unique(c) - m)[np.abs(np.unique(c) - m) > 1e-12])
+                         if np.ptp(c) > 0 else 1.0 for c, m in zip(nat.T, mid, strict=True)])
+        kinds = _point_types((nat - mid) / half)
+    return resp.natural.to_numpy(float), resp.angle, kinds, codes, resp.dropped, responses
+
+
+def _metrics(pred: np.ndarray, y: np.ndarray, idx: np.ndarray) -> dict[str, float]:
+    if len(idx) == 0:
+        return {"r": float("nan"), "mse": float("nan"), "n": 0}
+    p, t = pred[idx], y[idx]
+    r = float(np.corrcoef(p, t)[0, 1]) if len(idx) > 1 and np.ptp(t) > 0 and np.ptp(p) > 0 else float("nan")
+    return {"r": r, "mse": float(np.mean((p - t) ** 2)), "n": int(len(idx))}
+
+
+def invert(predict, lower: np.ndarray, upper: np.ndarray, target: float, *, restarts: int = 10,
+           seed: int = 0, settings: PSOSettings = PSOSettings()) -> dict[str, Any]:
+    """Second PSO over the inputs minimising (prediction - target)^2, with restarts."""
+    sols, hist = [], None
+    for r in range(restarts):
+        res = pso_minimize(lambda X: (predict(X) - target) ** 2, lower, upper, settings, rng=seed + r)
+        sols.append(res.x)
+        if hist is None:
+            hist = res.history
+    sols = np.array(sols)
+    preds = predict(sols)
+    best = int(np.argmin((preds - target) ** 2))
+    return {"x": sols[best], "predicted": float(preds[best]), "solutions": sols,
+            "solution_predictions": preds, "history": hist}
+
+
+def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
+               ccd_dir: Path | None = None, factors: list[str] | None = None,
+               target: float | None = None, seed: int | None = None,
+               settings: BPSettings = BPSettings(), kfold: int = 5) -> dict[str, Any]:
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    target = config.campaign.target_angle_deg if target is None else float(target)
+    seed = config.campaign.seed if seed is None else seed
+    x, y, kinds, codes, dropped, source = load_ccd_data(config, responses=responses, coded=coded,
+                                                        ccd_dir=ccd_dir, factors=factors)
+    n_val = n_test = 3
+    if len(y) < n_val + n_test + 10:
+        raise AnalysisError(f"{len(y)} runs are too few for a {len(y) - 6}/{n_val}/{n_test} split: "
+                            f"PSO-BP needs at least {n_val + n_test + 10} (the paper uses 23)")
+    if np.ptp(y) == 0:
+        raise AnalysisError(f"the response is constant ({y[0]:g} deg): nothing can be learnt")
+    if not y.min() <= target <= y.max():
+        nearest = y.min() if target < y.min() else y.max()
+        raise AnalysisError(f"the target {target:g} deg is outside the angles the data cover "
+                            f"({y.min():.2f}-{y.max():.2f} deg); the nearest reachable angle is "
+                            f"{nearest:.2f} deg. Extend the design towards the target first.")
+    names = [config.space.factor(c).name for c in codes]
+    lower, upper = x.min(axis=0), x.max(axis=0)
+    split = stratified_split(kinds, n_val, n_test, seed)
+    model = train_pso_bp(x, y, names, split, settings, seed, (lower, upper))
+    pred = model.predict(x)
+    allidx = np.arange(len(y))
+    metrics = {k: _metrics(pred, y, split[k]) for k in ("train", "validation", "test")}
+    metrics["all"] = _metrics(pred, y, allidx)
+
+    fitters = {"rsm": lambda a, b: fit_quadratic(a, b),
+               "pso_bp": bp_fitter(names, settings, seed, (lower, upper)),
+               "gp": lambda a, b: fit_gp(a, b, seed)}
+    cv = {name: cross_validate(f, x, y, kfold, seed) for name, f in fitters.items()}
+    recommended = min(cv, key=lambda k: cv[k].loo_rmse)
+    full = {"rsm": fit_quadratic(x, y), "pso_bp": model.predict, "gp": fit_gp(x, y, seed)}
+
+    inv_bp = invert(model.predict, lower, upper, target, seed=seed)
+    inv_rec = inv_bp if recommended == "pso_bp" else invert(full[recommended], lower, upper, target, seed=seed)
+
+    def optimum(inv, model_name):
+        sols = inv["solutions"]
+        return {"model": model_name,
+                "parameters": {n: float(v) for n, v in zip(names, inv["x"], strict=True)},
+                "predicted_angle_deg": inv["predicted"],
+                "predicted_by_models": {m: float(full[m](inv["x"][None, :])[0]) for m in full},
+                "restarts": len(sols),
+                "spread": {n: {"min": float(sols[:, j].min()), "max": float(sols[:, j].max()),
+                               "sd": float(sols[:, j].std(ddof=1))} for j, n in enumerate(names)},
+                "restart_predictions_deg": [float(v) for v in inv["solution_predictions"]]}
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model.save(out_dir / "model.pt")
+    data = pd.DataFrame(x, columns=codes)
+    data["angle"] = y
+    data["point_type"] = kinds
+    data["set"] = ["train"] * len(y)
+    for k in ("validation", "test"):
+        data.loc[split[k], "set"] = k
+    data["pso_bp"] = pred
+    for m in cv:
+        data[f"loo_{m}"] = cv[m].loo_predictions
+    write_csv(out_dir / "results.csv", data)
+    _figures(model, data, cv, inv_bp, out_dir)
+    summary = {
+        "stage": "pso-bp", "source": str(source), "target_angle_deg": target, "seed": seed,
+        "factors": codes, "factor_names": names, "n_runs": int(len(y)), "dropped": dropped,
+        "normalisation": {n: [float(lo), float(hi)] for n, lo, hi in zip(names, lower, upper, strict=True)},
+        "split": {k: [int(i) + 1 for i in v] for k, v in split.items()},
+        "settings": settings_json(settings), "best_epoch": model.best_epoch,
+        "metrics": metrics,
+        "cross_validation": {m: {"loo_rmse": s.loo_rmse, "loo_q2": s.loo_q2, "kfold_rmse": s.kfold_rmse,
+                                 "kfold_q2": s.kfold_q2, "k": kfold} for m, s in cv.items()},
+        "recommended_model": recommended,
+        "optimum": optimum(inv_rec, recommended),
+        "optimum_pso_bp": optimum(inv_bp, "pso_bp"),
+        "model_file": str(out_dir / "model.pt"),
+        "wall_time_s": time.perf_counter() - started,
+    }
+    write_summary(out_dir, summary)
+    return summary
+
+
+def _figures(model, data: pd.DataFrame, cv, inv, out: Path) -> None:
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for k, v in model.epoch_mse.items():
+        ax.semilogy(np.arange(len(v)), np.maximum(v, 1e-12), label=k)
+    ax.axvline(model.best_epoch, color="k", ls=":", label=f"best validation (epoch {model.best_epoch})")
+    ax.set_xlabel("epoch (0 = after PSO)")
+    ax.set_ylabel("MSE (deg^2)")
+    ax.set_title("PSO-BP training performance")
+    ax.legend(fontsize=8)
+    savefig(fig, out / "mse_epochs.png")
+
+    fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
+    for ax, k in zip(axes, ("train", "validation", "test", "all"), strict=True):
+        d = data if k == "all" else data[data["set"] == k]
+        ax.scatter(d["angle"], d["pso_bp"], s=18)
+        lo, hi = data["angle"].min(), data["angle"].max()
+        ax.plot([lo, hi], [lo, hi], "k--", lw=1)
+        r = np.corrcoef(d["angle"], d["pso_bp"])[0, 1] if len(d) > 1 else float("nan")
+        ax.set_title(f"{k}: R = {r:.4f}")
+        ax.set_xlabel("target (deg)")
+    axes[0].set_ylabel("output (deg)")
+    savefig(fig, out / "regression.png")
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].semilogy(model.pso_history)
+    ax[0].set_title("PSO over weights: best fitness")
+    ax[0].set_xlabel("iteration")
+    ax[1].semilogy(np.maximum(inv["history"], 1e-16))
+    ax[1].set_title("PSO over inputs: (prediction - target)^2")
+    ax[1].set_xlabel("iteration")
+    savefig(fig, out / "pso_fitness.png")
+
+    predicted_vs_actual(data["angle"].to_numpy(), {f"{m} (LOO RMSE {s.loo_rmse:.3f})": s.loo_predictions
+                                                   for m, s in cv.items()},
+                        out / "predicted_vs_actual.png", "Leave-one-out predictions")

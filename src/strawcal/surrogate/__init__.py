@@ -1,0 +1,1 @@
+"""Surrogate models: PSO, the PSO-BP network, Gaussian process, cross-validation."""
