@@ -19,7 +19,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     tool, raw = [], []
-    for i in range(a.repeat):
+    for _ in range(a.repeat):
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             t = time.perf_counter()

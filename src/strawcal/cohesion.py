@@ -17,6 +17,11 @@ Consequences a user must know: k grows with E*^(2/3) and with R*^(-1/3), so it i
 property of the *particle model*, not of the material alone; at the wheat straw's
 E = 2.6 MPa and r = 2 mm, gamma = 0.03 J/m2 gives k ~ 24,000 J/m3, strong enough for a
 filled cylinder column to stand (LIGGGHTS_NOTES.md). Reports state this conversion.
+
+Reduced fidelities shrink the cylinder by a factor s but keep the particles. A cohesive
+heap's stability goes with c / (rho g H) (the critical height of a cohesive slope is
+proportional to c / (rho g)), so a smaller heap stands more easily. To keep that ratio the
+deck multiplies k by the fidelity's ``cohesion_scale`` (default: s, i.e. 1 at ``standard``).
 """
 
 from __future__ import annotations
@@ -64,5 +69,6 @@ CONVERSION_TEXT = (
     "JKR surface energy gamma (J/m2) is converted to the LIGGGHTS sjkr cohesion energy "
     "density k (J/m3) by matching the JKR pull-off force 1.5*pi*gamma*R* with the peak net "
     "tensile force of a Hertz+sjkr contact: k = (9*gamma*E*^2/(4*pi^2*R*))^(1/3), per contact "
-    "pair (straw-straw R* = r/2, straw-steel R* = r)."
+    "pair (straw-straw R* = r/2, straw-steel R* = r); at reduced fidelities k is also multiplied "
+    "by the cylinder scale (cohesive similarity: heap stability goes with c/(rho g H))."
 )

@@ -130,6 +130,14 @@ class Fidelity:
     n_sectors: int = field(metadata=_num(4, 64, integer=True))
     n_views: int = field(metadata=_num(1, 16, integer=True))
     timeout_s: float = field(metadata=_num(1, 7 * 24 * 3600, unit="s"))
+    # Cohesive similarity: the stability of a cohesive heap scales with c / (rho g H), so a
+    # cylinder shrunk by s keeps full-size behaviour when the cohesion is scaled by s too.
+    # A negative value means "use cylinder_scale"; 1.0 switches the scaling off.
+    cohesion_scale: float = field(default=-1.0, metadata=_num(-1.0, 1.0, unit=""))
+
+    @property
+    def effective_cohesion_scale(self) -> float:
+        return self.cylinder_scale if self.cohesion_scale < 0 else self.cohesion_scale
 
 
 # Built-in fidelity profiles; a config's [fidelity.NAME] table overrides fields of these

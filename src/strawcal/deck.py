@@ -140,8 +140,9 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
     e_ss = effective_modulus(config.straw, config.straw)
     e_sw = effective_modulus(config.straw, config.steel)
     gamma = p["jkr_surface_energy"]
-    k_ss = sjkr_energy_density(gamma, e_ss, effective_radius(r, r))
-    k_sw = sjkr_energy_density(gamma, e_sw, effective_radius(r, None))
+    similarity = fid.effective_cohesion_scale  # see Fidelity.cohesion_scale
+    k_ss = similarity * sjkr_energy_density(gamma, e_ss, effective_radius(r, r))
+    k_sw = similarity * sjkr_energy_density(gamma, e_sw, effective_radius(r, None))
 
     seeds = liggghts_seeds(spec.seed, len(templates) + 2)
     ctx: dict[str, Any] = {
@@ -169,6 +170,7 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
         "cohesion": [[k_ss, k_sw], [k_sw, 0.0]],
         "cohesion_energy_density_straw_straw": k_ss,
         "cohesion_energy_density_straw_steel": k_sw,
+        "cohesion_similarity_scale": similarity,
         "rolling_model": config.contact.rolling_friction_model,
         "tangential_reduce": "on" if config.contact.tangential_reduce else "off",
         "timestep": dt,

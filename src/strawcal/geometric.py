@@ -76,7 +76,15 @@ def profile_angle(x, y, z, radius, *, n_sectors: int = 8, band: tuple[float, flo
                         tuple(float(v) for v in a), len(a), shape.height_m, shape.footprint_radius_m)
 
 
-def is_standing(final: PileShape, filled: PileShape, cylinder_radius_m: float) -> bool:
-    """The column did not collapse: it kept most of its height and its footprint."""
-    return (final.height_m > 0.8 * filled.height_m
-            and final.footprint_radius_m < 1.25 * cylinder_radius_m)
+STANDING_HEIGHT_RATIO = 0.8
+STANDING_WALL_DEG = 70.0
+
+
+def is_standing(final: PileShape, filled: PileShape, cylinder_radius_m: float,
+                wall_angle_deg: float | None = None) -> bool:
+    """The column did not collapse: it kept most of its height, and either its footprint
+    or its near-vertical walls (mean silhouette flank above 70 degrees)."""
+    if final.height_m <= STANDING_HEIGHT_RATIO * filled.height_m:
+        return False
+    return (final.footprint_radius_m < 1.25 * cylinder_radius_m
+            or (wall_angle_deg is not None and wall_angle_deg > STANDING_WALL_DEG))

@@ -8,6 +8,7 @@ shell), with a wall-clock timeout, the LIGGGHTS log in ``log.liggghts`` and stdo
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -53,7 +54,11 @@ def find_liggghts(executable: str | None = None) -> str:
 
 def liggghts_version(executable: str | None = None) -> str:
     """A version string for run ids: the Debian package version when known."""
-    path = find_liggghts(executable)
+    return _version_of(find_liggghts(executable))
+
+
+@functools.lru_cache(maxsize=8)
+def _version_of(path: str) -> str:
     try:
         out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"], capture_output=True,
                              text=True, timeout=10)

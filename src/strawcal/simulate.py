@@ -139,7 +139,8 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
         seed=spec.seed, fidelity=spec.fidelity, run_dir=str(out), liggghts_version=version,
         cohesion={"conversion": config.contact.cohesion_conversion, "text": CONVERSION_TEXT,
                   "energy_density_straw_straw_j_m3": ctx["cohesion_energy_density_straw_straw"],
-                  "energy_density_straw_steel_j_m3": ctx["cohesion_energy_density_straw_steel"]},
+                  "energy_density_straw_steel_j_m3": ctx["cohesion_energy_density_straw_steel"],
+                  "similarity_scale": ctx["cohesion_similarity_scale"]},
     )
     try:
         outcome = run_liggghts(out, DECK_NAME, fid.timeout_s, executable)
@@ -180,16 +181,18 @@ def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_view
     shape_filled = pile_shape(filled["x"], filled["y"], filled["z"], filled["radius"])
     result.profile["fill_height_m"] = shape_filled.height_m
     result.profile["n_particles_filled"] = len(filled)
-    if is_standing(shape_final, shape_filled, ctx["cylinder_radius"]):
-        result.status = "standing"
-        result.reason = (f"the column did not collapse: it kept {shape_final.height_m * 1e3:.1f} of "
-                         f"{shape_filled.height_m * 1e3:.1f} mm height within "
-                         f"{shape_final.footprint_radius_m * 1e3:.1f} mm of the axis "
-                         f"(cylinder radius {ctx['cylinder_radius'] * 1e3:.1f} mm); no angle")
-        return
     if render_views:
         from .render import measure_views  # OpenCV only when views are wanted
         result.image = measure_views(final, out / "views", n_views=fid.n_views)
+    wall_deg = result.image.get("angle_deg") if result.image else None
+    if is_standing(shape_final, shape_filled, ctx["cylinder_radius"], wall_deg):
+        result.status = "standing"
+        result.reason = (f"the column did not collapse: it kept {shape_final.height_m * 1e3:.1f} of "
+                         f"{shape_filled.height_m * 1e3:.1f} mm height, footprint "
+                         f"{shape_final.footprint_radius_m * 1e3:.1f} mm from the axis (cylinder radius "
+                         f"{ctx['cylinder_radius'] * 1e3:.1f} mm)"
+                         + (f", walls at {wall_deg:.0f} deg" if wall_deg is not None else "") + "; no angle")
+        return
     if result.image.get("angle_deg") is not None:
         result.angle_deg, result.angle_sd_deg = result.image["angle_deg"], result.image["sd_deg"]
         result.angle_method = "image"
