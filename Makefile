@@ -11,7 +11,7 @@ EXTRA    ?=
 DIR      := runs/$(CAMPAIGN)
 ARGS     := $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN) --fidelity $(FIDELITY) $(if $(JOBS),--jobs $(JOBS)) $(EXTRA)
 
-.PHONY: setup test run campaign pb steepest ccd verify report clean-campaign
+.PHONY: setup test run campaign pb steepest ccd pso-bp verify report clean-campaign
 
 setup:
 	bash .ci/setup
@@ -26,6 +26,7 @@ campaign: $(DIR)/report/report.md
 pb: $(DIR)/pb/summary.json
 steepest: $(DIR)/steepest/summary.json
 ccd: $(DIR)/ccd/summary.json
+pso-bp: $(DIR)/pso-bp/summary.json
 verify: $(DIR)/verify/summary.json
 report: $(DIR)/report/report.md
 
@@ -38,8 +39,11 @@ $(DIR)/steepest/summary.json: $(DIR)/pb/summary.json
 $(DIR)/ccd/summary.json: $(DIR)/steepest/summary.json
 	strawcal ccd $(ARGS)
 
-$(DIR)/verify/summary.json: $(DIR)/ccd/summary.json
-	strawcal verify $(ARGS)
+$(DIR)/pso-bp/summary.json: $(DIR)/ccd/summary.json
+	strawcal pso-bp $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
+
+$(DIR)/verify/summary.json: $(DIR)/pso-bp/summary.json
+	strawcal verify $(ARGS) --from $(DIR)/pso-bp
 
 $(DIR)/report/report.md: $(DIR)/verify/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)

@@ -178,8 +178,9 @@ def campaign_options(fn):
         config_option, set_option, fidelity_option,
         click.option("--name", default=None, help="Campaign name (default: the config's)."),
         click.option("--jobs", type=int, default=None, help="Parallel runs (default: cores)."),
-        click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
-                     show_default=True),
+        click.option("--executor", type=click.Choice(["local", "dask", "slurm"]), default="local",
+                     show_default=True, help="local processes, a Dask scheduler, or Slurm jobs "
+                     "([slurm] config section, via dask-jobqueue)."),
         click.option("--scheduler", default=None, help="Dask scheduler address (dask executor)."),
         click.option("--backend", default="liggghts", show_default=True,
                      help="'liggghts' or python:MODULE:FUNCTION (f(parameters, seed) -> angle)."),

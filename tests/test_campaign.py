@@ -97,3 +97,22 @@ def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
     assert (tmp_path / "runs/s/report/report.html").is_file()
     v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
     assert abs(v["mean_angle_deg"] - 42.3) < 1.0
+
+
+def test_slurm_job_script_is_rendered_from_validated_settings(tmp_path):
+    from strawcal.config import load_config
+    from strawcal.errors import ConfigError
+    from strawcal.executors import slurm_job_script
+
+    cfg = load_config(overrides={"slurm.queue": "compute", "slurm.account": "dem-lab",
+                                 "slurm.memory_gb": 6, "slurm.walltime": "1-02:00:00",
+                                 "slurm.cores_per_job": 2})
+    script = slurm_job_script(cfg.slurm)
+    for line in ("#SBATCH -p compute", "#SBATCH -A dem-lab", "#SBATCH --cpus-per-task=2",
+                 "#SBATCH -t 1-02:00:00", "#SBATCH -J strawcal-worker"):
+        assert line in script
+    assert "--mem=6G" in script and "127.0.0.1" in script
+    with pytest.raises(ConfigError, match="slurm.queue"):
+        load_config(overrides={"slurm.queue": "x; rm -rf /"})
+    with pytest.raises(ConfigError, match="Slurm time limit"):
+        load_config(overrides={"slurm.walltime": "forever"})

@@ -198,7 +198,7 @@ class Evaluator:
         if self.progress:
             self.progress(prog, None)
         if todo:
-            ex = make_executor(self.executor_kind, self.jobs, self.scheduler)
+            ex = make_executor(self.executor_kind, self.jobs, self.scheduler, self.config.slurm)
             try:
                 for j, data in ex.map(run_task, [t for _, t in todo]):
                     i = todo[j][0]

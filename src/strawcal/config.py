@@ -38,6 +38,10 @@ def _bool() -> dict[str, Any]:
     return {"kind": "bool"}
 
 
+def _walltime() -> dict[str, Any]:
+    return {"kind": "walltime"}
+
+
 def _name() -> dict[str, Any]:
     # Campaign and class names end up in paths, never in decks; still keep them tame.
     return {"kind": "name"}
@@ -106,6 +110,23 @@ class Campaign:
     ccd_center_points: int = field(default=9, metadata=_num(1, 50, integer=True))
     steepest_steps: int = field(default=6, metadata=_num(2, 30, integer=True))
     verification_seeds: int = field(default=3, metadata=_num(1, 50, integer=True))
+    # which measured angle is a run's response: "image" (silhouettes measured like photos)
+    # or "profile" (radial surface profiles from positions; less seed scatter, lower values)
+    angle_method: str = field(default="image", metadata=_choice("image", "profile"))
+
+
+@dataclass(frozen=True)
+class Slurm:
+    """Slurm workers through dask-jobqueue (``--executor slurm``). Every value is checked:
+    the job script is a shell script."""
+
+    queue: str = field(default="", metadata={"kind": "optional_name"})
+    account: str = field(default="", metadata={"kind": "optional_name"})
+    interface: str = field(default="", metadata={"kind": "optional_name"})
+    jobs: int = field(default=4, metadata=_num(1, 10000, integer=True))
+    cores_per_job: int = field(default=1, metadata=_num(1, 256, integer=True))
+    memory_gb: float = field(default=4.0, metadata=_num(0.1, 4096, unit="GB"))
+    walltime: str = field(default="04:00:00", metadata=_walltime())
 
 
 @dataclass(frozen=True)
@@ -170,6 +191,7 @@ class Config:
     particles: Particles
     space: ParameterSpace
     fidelities: dict[str, Fidelity]
+    slurm: Slurm = Slurm()
     source: str = "<default>"
 
     def fidelity(self, name: str) -> Fidelity:
@@ -222,6 +244,14 @@ def _check_value(where: str, value: Any, spec: dict[str, Any]) -> Any:
         if not isinstance(value, bool):
             raise ConfigError(f"{where} = {value!r} must be true or false.")
         return value
+    if kind == "walltime":
+        import re
+        if not isinstance(value, str) or not re.fullmatch(r"(\d+-)?\d{1,3}:\d{2}:\d{2}", value):
+            raise ConfigError(f"{where} = {value!r} must be a Slurm time limit like '02:00:00' or "
+                              "'1-00:00:00' (days-hours:minutes:seconds).")
+        return value
+    if kind == "optional_name":
+        return "" if value == "" else _check_value(where, value, _name())
     if kind == "name":
         if (not isinstance(value, str) or not value or len(value) > 64
                 or not all(c.isalnum() or c in "-_." for c in value) or value.startswith(".")):
@@ -248,7 +278,8 @@ def _build(cls, table: Any, where: str, **extra):
     return cls(**values)
 
 
-TOP_LEVEL = ("campaign", "material", "apparatus", "contact", "particles", "parameters", "fidelity")
+TOP_LEVEL = ("campaign", "material", "apparatus", "contact", "particles", "parameters", "fidelity",
+             "slurm")
 
 
 def _parse_space(table: Any) -> ParameterSpace:
@@ -339,6 +370,7 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         particles=particles,
         space=_parse_space(data.get("parameters")),
         fidelities=fidelities,
+        slurm=_build(Slurm, data.get("slurm", {}), "slurm"),
         source=source,
     )
 

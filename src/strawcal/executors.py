@@ -73,9 +73,56 @@ class DaskExecutor:
             self._cluster.close()
 
 
-def make_executor(kind: str = "local", jobs: int | None = None, scheduler: str | None = None):
+def slurm_cluster(settings, host: str | None = None):
+    """A dask-jobqueue SLURMCluster from validated ``[slurm]`` settings (no job submitted)."""
+    try:
+        from dask_jobqueue import SLURMCluster
+    except ImportError:
+        raise ConfigError("--executor slurm needs dask-jobqueue (pip install dask-jobqueue)") from None
+    kwargs = {"cores": settings.cores_per_job, "processes": settings.cores_per_job,
+              "memory": f"{settings.memory_gb:g}GB", "walltime": settings.walltime,
+              "job_name": "strawcal-worker"}
+    if settings.queue:
+        kwargs["queue"] = settings.queue
+    if settings.account:
+        kwargs["account"] = settings.account
+    if settings.interface:
+        kwargs["interface"] = settings.interface
+    if host:
+        kwargs["scheduler_options"] = {"host": host}
+    return SLURMCluster(**kwargs)
+
+
+def slurm_job_script(settings) -> str:
+    """The job script strawcal would submit (rendered against a scheduler on loopback)."""
+    cluster = slurm_cluster(settings, host="127.0.0.1")
+    try:
+        return cluster.job_script()
+    finally:
+        cluster.close()
+
+
+class SlurmExecutor(DaskExecutor):
+    """Dask workers as Slurm jobs (``[slurm]`` config section); the campaign folder must be on
+    a filesystem the compute nodes share."""
+
+    name = "slurm"
+
+    def __init__(self, settings):
+        from distributed import Client
+        self._cluster = slurm_cluster(settings)
+        self._cluster.scale(jobs=settings.jobs)
+        self.client = Client(self._cluster)
+
+
+def make_executor(kind: str = "local", jobs: int | None = None, scheduler: str | None = None,
+                  slurm=None):
     if kind == "local":
         return LocalExecutor(jobs)
     if kind == "dask":
         return DaskExecutor(scheduler, jobs)
-    raise ConfigError(f"--executor {kind!r} unknown; use 'local' or 'dask'")
+    if kind == "slurm":
+        if slurm is None:
+            raise ConfigError("--executor slurm needs the [slurm] settings of the config")
+        return SlurmExecutor(slurm)
+    raise ConfigError(f"--executor {kind!r} unknown; use 'local', 'dask' or 'slurm'")

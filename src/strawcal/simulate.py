@@ -155,7 +155,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
         result.simulated_time_s = int(outcome.phases["done"].get("step", 0)) * ctx["timestep"]
     if outcome.status == "ok":
         try:
-            _measure(result, out, ctx, fid, render_views)
+            _measure(result, out, ctx, fid, render_views, config.campaign.angle_method)
         except StrawcalError as exc:
             result.status, result.reason = "failed", f"measurement failed: {exc}"
     if result.status != "ok" and not result.reason:
@@ -167,7 +167,8 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     return result
 
 
-def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool) -> None:
+def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool,
+             method: str = "image") -> None:
     final = read_dump(out / "final.dump")
     filled = read_dump(out / "filled.dump")
     result.n_particles = len(final)
@@ -193,7 +194,7 @@ def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_view
                          f"{ctx['cylinder_radius'] * 1e3:.1f} mm)"
                          + (f", walls at {wall_deg:.0f} deg" if wall_deg is not None else "") + "; no angle")
         return
-    if result.image.get("angle_deg") is not None:
+    if method == "image" and result.image.get("angle_deg") is not None:
         result.angle_deg, result.angle_sd_deg = result.image["angle_deg"], result.image["sd_deg"]
         result.angle_method = "image"
     elif math.isfinite(prof.angle_deg):

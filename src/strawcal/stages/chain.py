@@ -19,17 +19,22 @@ import numpy as np
 from ..campaign import Evaluator
 from ..cohesion import CONVERSION_TEXT
 from ..config import Config
-from ..errors import AnalysisError
+from ..errors import AnalysisError, StrawcalError
 from .common import read_summary, write_summary
 from .doe import run_ccd, run_pb, run_steepest
+from .psobp import run_pso_bp
 
 
 def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evaluator,
                n_seeds: int | None = None) -> dict[str, Any]:
-    """Simulate the CCD optimum with fresh seeds; mean, sd and relative error to the target."""
-    ccd = read_summary(ccd_dir, "ccd")
-    opt = ccd["optimum"]
-    if not opt.get("reachable"):
+    """Simulate an optimum with fresh seeds; mean, sd and relative error to the target.
+
+    ``ccd_dir`` is a stage folder whose summary.json has an ``optimum`` with ``parameters``:
+    the CCD's, or the pso-bp stage's (the recommended surrogate's optimum).
+    """
+    stage = read_summary(ccd_dir, "ccd")
+    opt = stage["optimum"]
+    if not opt.get("reachable", "parameters" in opt):
         raise AnalysisError(f"nothing to verify: {opt.get('message', 'no optimum')}")
     params = opt["parameters"]
     n = n_seeds or config.campaign.verification_seeds
@@ -39,7 +44,8 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
                        and r.get("angle_deg") is not None], float)
     target = config.campaign.target_angle_deg
     summary: dict[str, Any] = {
-        "stage": "verify", "parameters": params, "seeds": seeds, "target_angle_deg": target,
+        "stage": "verify", "from": str(ccd_dir), "model": opt.get("model", "rsm"),
+        "parameters": params, "seeds": seeds, "target_angle_deg": target,
         "predicted_angle_deg": opt.get("predicted_angle_deg"),
         "runs": [{"seed": r["seed"], "status": r["status"], "angle_deg": r.get("angle_deg"),
                   "reason": r.get("reason", ""), "run_dir": r.get("run_dir", "")} for r in results],
@@ -58,35 +64,47 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
                  log=lambda msg: None) -> dict[str, Any]:
     """PB -> steepest -> CCD -> verify -> report, each stage into its own folder."""
     d = Path(campaign_dir)
-    log("stage 1/5: Plackett-Burman screening")
+    log("stage 1/6: Plackett-Burman screening")
     pb = run_pb(config, d / "pb", evaluator=evaluator)
     log(f"  significant: {', '.join(pb['significant']) or 'none'}")
     factors = pb["significant"] or pb["ranking"][:3]
     if not pb["significant"]:
         log(f"  no factor is significant at p < {pb['alpha']}; following the top three {factors}")
-    log("stage 2/5: steepest ascent")
+    log("stage 2/6: steepest ascent")
     st = run_steepest(config, d / "steepest", pb_dir=d / "pb", factors=factors, evaluator=evaluator)
     log(f"  best step {st['best_step']}: {st['best_angle_deg']:.2f} deg")
-    log("stage 3/5: central composite design")
+    log("stage 3/6: central composite design")
     try:
         ccd = run_ccd(config, d / "ccd", steepest_dir=d / "steepest", evaluator=evaluator)
         log(f"  R2 {ccd['r2']:.3f}, pred R2 {ccd['pred_r2']:.3f}")
     except AnalysisError as exc:
         log(f"  CCD analysis failed: {exc}")
         ccd = None
+    surrogate = None
+    if ccd:
+        log("stage 4/6: surrogates (RSM, PSO-BP, GP) by cross-validation")
+        try:
+            surrogate = run_pso_bp(config, d / "pso-bp", ccd_dir=d / "ccd")
+            cv = surrogate["cross_validation"]
+            log("  LOO RMSE " + ", ".join(f"{k} {v['loo_rmse']:.3f}" for k, v in cv.items())
+                + f"; recommended {surrogate['recommended_model']}")
+        except StrawcalError as exc:
+            log(f"  surrogate stage skipped: {exc}")
     verify = None
-    if ccd and ccd["optimum"].get("reachable"):
-        log("stage 4/5: verification at the optimum")
-        verify = run_verify(config, d / "verify", ccd_dir=d / "ccd", evaluator=evaluator)
+    source = d / "pso-bp" if surrogate else d / "ccd"
+    if surrogate or (ccd and ccd["optimum"].get("reachable")):
+        log(f"stage 5/6: verification at the optimum of {source.name}")
+        verify = run_verify(config, d / "verify", ccd_dir=source, evaluator=evaluator)
         if "mean_angle_deg" in verify:
             log(f"  verified {verify['mean_angle_deg']:.2f} +- {verify['sd_angle_deg']:.2f} deg "
                 f"({verify['relative_error_percent']:.2f} % from the target)")
     elif ccd:
         log(f"  {ccd['optimum']['message']}")
-    log("stage 5/5: report")
+    log("stage 6/6: report")
     report = write_report(config, d)
     log(f"  {report}")
-    return {"pb": pb, "steepest": st, "ccd": ccd, "verify": verify, "report": str(report)}
+    return {"pb": pb, "steepest": st, "ccd": ccd, "surrogates": surrogate, "verify": verify,
+            "report": str(report)}
 
 
 # --------------------------------------------------------------------------- report
@@ -122,7 +140,9 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
     figures = []
     failed_runs = []
     for stage, title in (("pb", "Plackett-Burman screening"), ("steepest", "Steepest ascent"),
-                         ("ccd", "Central composite design"), ("verify", "Verification")):
+                         ("ccd", "Central composite design"),
+                         ("pso-bp", "Surrogates: RSM, PSO-BP, Gaussian process"),
+                         ("verify", "Verification")):
         sdir = d / stage
         if not (sdir / "summary.json").is_file():
             md.append(f"\n## {title}\n\nnot run.\n")
@@ -149,7 +169,7 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
             md.append(_table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"]))
             opt = s["optimum"]
             if opt.get("reachable"):
-                md.append("\nCalibrated parameters (" + opt["rule"] + "):\n\n" + _table(
+                md.append("\nCCD optimum (" + opt["rule"] + "):\n\n" + _table(
                     [{"parameter": k, "value": v} for k, v in opt["parameters"].items()],
                     ["parameter", "value"]))
                 md.append(f"\nPredicted {opt['predicted_angle_deg']:.2f} deg; the target surface "
@@ -158,7 +178,24 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                           + ".\n")
             else:
                 md.append(f"\n{opt.get('message')}\n")
+        elif stage == "pso-bp":
+            md.append("Cross-validated on the CCD runs (the smaller LOO RMSE is recommended):\n\n")
+            md.append(_table([{"model": k, **v} for k, v in s["cross_validation"].items()],
+                             ["model", "loo_rmse", "loo_q2", "kfold_rmse", "kfold_q2"]))
+            md.append("\nPSO-BP fit: " + ", ".join(f"{k} R {v['r']:.4f} MSE {v['mse']:.4f}"
+                                                  for k, v in s["metrics"].items()) + ".\n\n")
+            o = s["optimum"]
+            md.append(f"Recommended model **{s['recommended_model']}**; its optimum (inverse PSO, "
+                      f"{o['restarts']} restarts):\n\n" + _table(
+                          [{"parameter": k, "value": v, "restart min": o["spread"][k]["min"],
+                            "restart max": o["spread"][k]["max"]} for k, v in o["parameters"].items()],
+                          ["parameter", "value", "restart min", "restart max"]))
+            md.append(f"\nPredicted {o['predicted_angle_deg']:.2f} deg.\n")
         elif stage == "verify":
+            md.append(f"Calibrated parameters (optimum of `{Path(s['from']).name}`, model "
+                      f"{s['model']}):\n\n" + _table([{"parameter": k, "value": v}
+                                                      for k, v in s["parameters"].items()],
+                                                     ["parameter", "value"]) + "\n")
             if "mean_angle_deg" in s:
                 md.append(f"At the calibrated parameters, {s['n_ok']} fresh seeds give **"
                           f"{s['mean_angle_deg']:.2f} +- {s['sd_angle_deg']:.2f} deg**, "
