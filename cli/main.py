@@ -334,6 +334,8 @@ def campaign(config_path, sets, fidelity, name, jobs, executor, scheduler, backe
                    f"({s.evaluator.executor_kind} executor, backend {backend})", err=True)
         out = run_campaign(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
     click.echo(f"report: {out['report']} (and report.html)")
+    if out.get("verify") and "mean_angle_deg" in out["verify"]:
+        click.echo(f"store the calibrated set: strawcal materials add --from-campaign {s.campaign_dir}")
 
 
 @main.command()
@@ -466,6 +468,140 @@ def predict(model, points, csv_path):
         note = "  (outside the training range: extrapolation)" if outside.any() else ""
         click.echo(", ".join(f"{n}={v:.4g}" for n, v in zip(m.names, row, strict=True))
                    + f" -> {y:.3f} deg{note}")
+
+
+
+
+@main.command()
+@click.argument("csv_file", type=click.Path(dir_okay=False))
+@click.option("--kind", type=click.Choice(["moisture", "bulk_density", "friction", "restitution"]),
+              default=None, help="Kind of measurement (default: from the column names).")
+@click.option("--into", "into", type=click.Path(dir_okay=False), default=None,
+              help="Write the measured values into this material config (other lines kept).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
+@handle_errors
+def lab(csv_file, kind, into, as_json):
+    """Bench measurements -> DEM inputs: moisture, bulk density, friction (tan theta), restitution.
+
+    \b
+    Columns (units in the names):
+      moisture      W1_g,W2_g,W3_g  or  moisture_percent
+      bulk_density  m1_kg,m2_kg,V_m3 (or V_l)  or  density_kg_m3
+      friction      angle_deg[,pair][,type]   pair: straw-straw|straw-steel, type: static|rolling
+      restitution   H1_mm,H2_mm[,pair]
+    """
+    from dataclasses import asdict as _asdict
+
+    from strawcal.config import load_config
+    from strawcal.lab import analyse, set_toml_value, values_for_config
+    from strawcal.store import atomic_write_text
+
+    sums = analyse(csv_file, kind)
+    if as_json:
+        click.echo(json.dumps([_asdict(s) for s in sums], indent=2))
+    for s in sums:
+        unit = f" {s.unit}" if s.unit else ""
+        msg = f"{s.quantity}: {s.mean:.4g}{unit} +- {s.sd:.3g} (n = {s.n})"
+        if s.outliers:
+            msg += ("; left out as outliers (" + s.rule + "): "
+                    + ", ".join(f"line {o['line']} = {o['value']:g}" for o in s.outliers)
+                    + f"; the mean of all {len(s.values)} would be {s.mean_all:.4g}{unit}")
+        click.echo(msg, err=as_json)
+    if into:
+        target = Path(into)
+        if not target.is_file():
+            raise ConfigError(f"--into {into}: no such config file (copy the default with "
+                              "`strawcal config > my.toml` first)")
+        text = target.read_text()
+        updates = values_for_config(sums)
+        if not updates:
+            raise ConfigError("none of these measurements is a config value (moisture content is "
+                              "reported only)")
+        for (section, key), value in updates.items():
+            text = set_toml_value(text, section, key, value)
+        tmp = target.with_name(f".{target.name}.check.toml")
+        tmp.write_text(text)
+        try:
+            load_config(tmp)  # the edited file must still be a valid config
+        finally:
+            tmp.unlink()
+        atomic_write_text(target, text)
+        click.echo(f"wrote {', '.join(f'{s}.{k} = {v:.6g}' for (s, k), v in updates.items())} into {into}",
+                   err=as_json)
+
+
+@main.command("config")
+@handle_errors
+def config_cmd():
+    """Print the embedded default configuration (the paper's wheat straw) as TOML."""
+    from strawcal.config import default_config_text
+    click.echo(default_config_text(), nl=False)
+
+
+db_option = click.option("--db", type=click.Path(dir_okay=False), default=None,
+                         help="Material database (default: $STRAWCAL_DB or ~/.local/share/strawcal/materials.sqlite).")
+
+
+@main.group()
+def materials():
+    """The material database: calibrated parameter sets with their provenance."""
+
+
+@materials.command("list")
+@db_option
+@handle_errors
+def materials_list(db):
+    """List the materials and how many parameter sets each has."""
+    from strawcal.materials import MaterialDB
+    m = MaterialDB(db)
+    for row in m.list():
+        click.echo(f"{row['name']:24s} {row['parameter_sets']:3d} set(s)  {row['description']}")
+
+
+@materials.command("show")
+@click.argument("name")
+@db_option
+@handle_errors
+def materials_show(name, db):
+    """Everything stored about one material (JSON)."""
+    from strawcal.materials import MaterialDB
+    click.echo(json.dumps(MaterialDB(db).show(name), indent=2))
+
+
+@materials.command("add")
+@click.option("--from-campaign", "campaign_dir", type=click.Path(file_okay=False), required=True,
+              help="A finished campaign folder (with verify/summary.json).")
+@click.option("--name", default=None, help="Material name (default: the config's campaign name).")
+@config_option
+@db_option
+@handle_errors
+def materials_add(campaign_dir, name, config_path, db):
+    """Store a campaign's verified parameter set with its provenance."""
+    from strawcal.materials import MaterialDB
+    cfg = load(config_path)
+    mdb = MaterialDB(db)
+    set_id = mdb.add_from_campaign(campaign_dir, name, cfg)
+    click.echo(f"added parameter set {set_id} to {name or cfg.campaign.name} in {mdb.path}")
+
+
+@materials.command("export")
+@click.argument("name")
+@click.option("--format", "fmt", type=click.Choice(["liggghts", "csv", "json"]), default="liggghts",
+              show_default=True)
+@click.option("--set", "set_id", type=int, default=None, help="Parameter set id (default: newest).")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
+              help="Write to a file instead of stdout.")
+@db_option
+@handle_errors
+def materials_export(name, fmt, set_id, out_file, db):
+    """Export a parameter set: a LIGGGHTS include of fix property/global lines, CSV or JSON."""
+    from strawcal.materials import MaterialDB
+    text = MaterialDB(db).export(name, fmt, set_id)
+    if out_file:
+        Path(out_file).write_text(text)
+        click.echo(f"wrote {out_file}")
+    else:
+        click.echo(text, nl=False)
 
 
 
