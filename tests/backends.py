@@ -26,3 +26,10 @@ def flaky(parameters, seed):
 
 def calls(path: Path) -> list[str]:
     return path.read_text().splitlines() if path.exists() else []
+
+
+def standing_at_high_g(parameters, seed):
+    """The paper stand-in, but runs with surface energy above 0.07 J/m2 'stand'."""
+    if parameters["jkr_surface_energy"] > 0.07:
+        return {"status": "standing", "reason": "the column did not collapse"}
+    return paper_response(parameters, seed)

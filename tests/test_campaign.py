@@ -116,3 +116,21 @@ def test_slurm_job_script_is_rendered_from_validated_settings(tmp_path):
         load_config(overrides={"slurm.queue": "x; rm -rf /"})
     with pytest.raises(ConfigError, match="Slurm time limit"):
         load_config(overrides={"slurm.walltime": "forever"})
+
+
+def test_screening_narrows_the_factor_that_makes_columns_stand(config, tmp_path):
+    """A backend whose column 'stands' at high surface energy: PB halves G's range and redoes."""
+    import json as _json
+
+    from strawcal.stages.doe import run_steepest
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:standing_at_high_g", jobs=2)
+    s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    assert s["narrowed"][0]["factor"] == "G"
+    assert s["narrowed"][0]["to"] == [0.01, 0.06]
+    assert s["factors"]["G"]["high"] == 0.06 and s["n_used"] == 12
+    assert (tmp_path / "c" / "pb" / "results_round1.csv").is_file()
+    st = run_steepest(config, tmp_path / "c" / "steepest", pb_dir=tmp_path / "c" / "pb",
+                      factors=["C", "G"], evaluator=ev)
+    steps = _json.loads((tmp_path / "c" / "steepest" / "summary.json").read_text())["steps"]
+    assert max(r["G"] for r in steps) <= 0.06 + 1e-12 and st["best_step"] >= 1

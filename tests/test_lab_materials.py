@@ -8,11 +8,11 @@ import sys
 
 import pytest
 from click.testing import CliRunner
+from strawcal_cli.main import main
 
 from strawcal.errors import InputError
 from strawcal.lab import analyse, set_toml_value
 from strawcal.materials import PAPER_WHEAT_STRAW, MaterialDB
-from strawcal_cli.main import main
 
 
 def _csv(tmp_path, name, text):

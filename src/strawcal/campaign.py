@@ -84,7 +84,8 @@ class Progress:
 
 
 def load_backend(spec: str) -> Callable[[dict[str, float], int], float]:
-    """``python:MODULE:FUNCTION`` -> the callable f(parameters, seed) -> angle in degrees."""
+    """``python:MODULE:FUNCTION`` -> the callable f(parameters, seed) -> angle in degrees
+    (or a dict with ``status``, ``reason`` and ``angle_deg``, e.g. for a standing column)."""
     parts = spec.split(":")
     if len(parts) != 3 or parts[0] != "python" or not parts[1] or not parts[2]:
         raise ConfigError(f"--backend {spec!r} must be 'liggghts' or 'python:MODULE:FUNCTION'")
@@ -130,10 +131,18 @@ def run_task(task: Task) -> dict[str, Any]:
                     seed=task.seed, fidelity=task.fidelity, run_dir=str(out),
                     liggghts_version=task.backend, angle_method=task.backend)
     try:
-        value = float(fn(dict(task.parameters), task.seed))
-        if not math.isfinite(value):
-            raise ValueError(f"returned {value}")
-        res.angle_deg, res.angle_sd_deg = value, 0.0
+        answer = fn(dict(task.parameters), task.seed)
+        if isinstance(answer, dict):  # {"status": "standing", "reason": ...} or {"angle_deg": ...}
+            res.status = str(answer.get("status", "ok"))
+            res.reason = str(answer.get("reason", ""))
+            if res.status not in ("ok", "failed", "timeout", "unstable", "standing"):
+                raise ValueError(f"returned unknown status {res.status!r}")
+            answer = answer.get("angle_deg")
+        if res.status == "ok":
+            value = float(answer)
+            if not math.isfinite(value):
+                raise ValueError(f"returned {value}")
+            res.angle_deg, res.angle_sd_deg = value, 0.0
     except Exception as exc:  # a backend's failure is data, like a crashed simulation
         res.status, res.reason = "failed", f"backend raised {type(exc).__name__}: {exc}"
     res.wall_time_s = time.perf_counter() - started

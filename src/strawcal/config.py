@@ -77,7 +77,8 @@ class Contact:
     rolling_friction_model: str = field(default="epsd2", metadata=_choice("epsd2", "cdt"))
     rolling_friction_convention: str = field(default="edem", metadata=_choice("edem", "liggghts"))
     cohesion_conversion: str = field(default="pulloff", metadata=_choice("pulloff"))
-    tangential_reduce: bool = field(default=False, metadata=_bool())
+    # on: friction and rolling limits ignore the sjkr force, as EDEM's JKR (net normal force)
+    tangential_reduce: bool = field(default=True, metadata=_bool())
 
 
 @dataclass(frozen=True)

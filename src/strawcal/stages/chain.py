@@ -66,6 +66,8 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
     d = Path(campaign_dir)
     log("stage 1/6: Plackett-Burman screening")
     pb = run_pb(config, d / "pb", evaluator=evaluator)
+    for n in pb.get("narrowed", []):
+        log(f"  {n['reason']}: {n['factor']} narrowed from {n['from']} to {n['to']} and screened again")
     log(f"  significant: {', '.join(pb['significant']) or 'none'}")
     factors = pb["significant"] or pb["ranking"][:3]
     if not pb["significant"]:
@@ -155,6 +157,10 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                 failed_runs.append({"stage": stage, "run": r.get("run"), "status": r.get("status"),
                                     "reason": str(r.get("reason", ""))[:200]})
         if stage == "pb":
+            for n in s.get("narrowed", []):
+                md.append(f"Standing columns: {n['reason']}; the range of {n['factor']} ({n['name']}) "
+                          f"was narrowed from {n['from']} to {n['to']} and the screening redone "
+                          f"(earlier rounds in `pb/results_round*.csv`).\n\n")
             md.append(f"Significant at p < {s['alpha']}: **{', '.join(s['significant']) or 'none'}**; "
                       f"ranking {' > '.join(s['ranking'])}.\n\n")
             md.append(_table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"]))

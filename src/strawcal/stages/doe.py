@@ -77,10 +77,41 @@ def _replay_table(resp, space: ParameterSpace, extra_cols: dict | None = None) -
 
 # ----------------------------------------------------------------------------- PB
 
+def _narrow_for_standing(space: ParameterSpace, table: pd.DataFrame, standing: pd.Series):
+    """Halve the range of the factor whose level best separates standing from collapsed runs.
+
+    For each factor: (standing runs at +1) - (standing runs at -1); the factor with the
+    largest |difference| loses the half of its range on the standing side.
+    """
+    best, score = None, 0
+    for f in space.factors:
+        lv = table[f"{f.code}_coded"].to_numpy()
+        d = int(((lv > 0) & standing).sum() - ((lv < 0) & standing).sum())
+        if abs(d) > abs(score):
+            best, score = f, d
+    if best is None:
+        raise AnalysisError(f"{int(standing.sum())} of {len(table)} screening runs stood (the column did "
+                            "not collapse) at high and low levels alike: the material is too cohesive "
+                            "for this fidelity; lower the surface-energy range or use a larger fidelity")
+    lo, hi = (best.low, best.center) if score > 0 else (best.center, best.high)
+    note = {"factor": best.code, "name": best.name, "from": [best.low, best.high], "to": [lo, hi],
+            "standing_runs": int(standing.sum()), "association": score,
+            "reason": f"{int(standing.sum())} runs stood; {score:+d} more of them at the "
+                      f"{'high' if score > 0 else 'low'} level of {best.code}"}
+    return space.with_range(best.code, lo, hi), note
+
+
 def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
-           evaluator: Evaluator | None = None, alpha: float | None = None) -> dict[str, Any]:
-    """Plackett-Burman screening of all factors of the config (paper section 3.1)."""
+           evaluator: Evaluator | None = None, alpha: float | None = None,
+           standing_rounds: int = 2) -> dict[str, Any]:
+    """Plackett-Burman screening of all factors of the config (paper section 3.1).
+
+    When simulating, a design in which too many columns stood is redone (at most
+    ``standing_rounds`` times) with the range of the factor most associated with standing
+    halved on that side; the narrowed ranges are in summary.json and later stages use them.
+    """
     out_dir = Path(out_dir)
+    narrowed: list[dict[str, Any]] = []
     space = config.space
     alpha = config.campaign.significance_level if alpha is None else alpha
     design_coded = plackett_burman(len(space))
@@ -94,11 +125,20 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
     else:
         if evaluator is None:
             raise AnalysisError("run-pb needs either --responses or a simulator")
-        design = _design_frame(space, design_coded)
         out_dir.mkdir(parents=True, exist_ok=True)
-        write_csv(out_dir / "design.csv", design)
-        results = _simulate_design(config, space, space.to_natural(design_coded), evaluator, "PB")
-        table = results_table(design, results)
+        for round_ in range(standing_rounds + 1):
+            design = _design_frame(space, design_coded)
+            write_csv(out_dir / "design.csv", design)
+            label = "PB" if round_ == 0 else f"PB (narrowed {round_})"
+            results = _simulate_design(config, space, space.to_natural(design_coded), evaluator, label)
+            table = results_table(design, results)
+            n_ok = int(table["angle"].notna().sum())
+            standing = table["status"] == "standing"
+            if n_ok >= len(space) + 2 or not standing.any() or round_ == standing_rounds:
+                break
+            space, note = _narrow_for_standing(space, table, standing)
+            narrowed.append(note)
+            write_csv(out_dir / f"results_round{round_ + 1}.csv", table)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / "design.csv", design)
     write_csv(out_dir / "results.csv", table)
@@ -119,10 +159,22 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
         "r2": res.r2, "adj_r2": res.adj_r2,
         "model": res.anova.iloc[0][["sum_sq", "df", "mean_sq", "F", "p"]].to_dict(),
         "factors": {f.code: {"name": f.name, "low": f.low, "high": f.high} for f in space.factors},
+        "narrowed": narrowed,
+        "n_standing": int((table["status"] == "standing").sum()),
         "source": str(responses) if responses else "simulated",
     }
     write_summary(out_dir, summary)
     return summary
+
+
+def apply_ranges(config: Config, pb_summary: dict[str, Any]) -> ParameterSpace:
+    """The config's space with the (possibly narrowed) ranges the PB stage screened."""
+    space = config.space
+    for code, f in pb_summary.get("factors", {}).items():
+        g = space.factor(code)
+        if (f["low"], f["high"]) != (g.low, g.high):
+            space = space.with_range(code, f["low"], f["high"])
+    return space
 
 
 # ----------------------------------------------------------------------- steepest
@@ -136,14 +188,16 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
     target = config.campaign.target_angle_deg
     n_steps = n_steps or config.campaign.steepest_steps
     effects: dict[str, float] = {}
+    full_space = config.space
     if pb_dir is not None and (Path(pb_dir) / "summary.json").is_file():
         pb = read_summary(pb_dir, "run-pb")
         effects = {k: float(v) for k, v in pb["effects"].items()}
         factors = factors or pb["significant"]
+        full_space = apply_ranges(config, pb)
     if not factors:
         raise AnalysisError("no significant factors to follow: the PB stage found none at its "
                             "level; name them with --factors (e.g. C,E,G) or raise the level")
-    space = config.space.subset(factors)
+    space = full_space.subset(factors)
     if responses is not None:
         resp = read_responses(responses, space)
         table = _replay_table(resp, space)
