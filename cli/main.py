@@ -317,11 +317,14 @@ def ccd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, r
 
 @main.command()
 @campaign_options
+@click.option("--method", type=click.Choice(["classic", "bo"]), default="classic", show_default=True,
+              help="classic: PB -> steepest -> CCD -> surrogates -> verification (the paper); "
+                   "bo: Bayesian optimisation on the config's bo_factors (far fewer simulations).")
 @handle_errors
 def campaign(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-             quiet, responses, coded, out_dir):
-    """The whole chain: PB -> steepest ascent -> CCD -> optimum -> verification -> report."""
-    from strawcal.stages.chain import run_campaign
+             quiet, responses, coded, out_dir, method):
+    """The whole chain: PB -> steepest ascent -> CCD -> surrogates -> verification -> report."""
+    from strawcal.stages.chain import run_bo_stage, run_campaign, write_report
 
     if responses:
         raise ConfigError("campaign simulates every stage; replay CSVs with run-pb/steepest/ccd")
@@ -331,8 +334,14 @@ def campaign(config_path, sets, fidelity, name, jobs, executor, scheduler, backe
             s.campaign_dir = Path(out_dir)
             s.evaluator.campaign_dir = s.campaign_dir
         click.echo(f"campaign {s.campaign_dir} at fidelity {fidelity} "
-                   f"({s.evaluator.executor_kind} executor, backend {backend})", err=True)
-        out = run_campaign(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
+                   f"({s.evaluator.executor_kind} executor, backend {backend}, method {method})", err=True)
+        if method == "bo":
+            bo = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator)
+            out = {"report": str(write_report(s.cfg, s.campaign_dir)), "verify": None}
+            click.echo(f"bo: {'verified' if bo['success'] else 'not verified'} after "
+                       f"{bo['simulations_used']} simulations", err=True)
+        else:
+            out = run_campaign(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
     click.echo(f"report: {out['report']} (and report.html)")
     if out.get("verify") and "mean_angle_deg" in out["verify"]:
         click.echo(f"store the calibrated set: strawcal materials add --from-campaign {s.campaign_dir}")
@@ -602,6 +611,40 @@ def materials_export(name, fmt, set_id, out_file, db):
         click.echo(f"wrote {out_file}")
     else:
         click.echo(text, nl=False)
+
+
+
+
+@main.command()
+@campaign_options
+@click.option("--method", type=click.Choice(["bo"]), default="bo", show_default=True,
+              help="Calibration method (bo: Gaussian-process Bayesian optimisation to the target).")
+@click.option("--factors", default=None, help="Factors, e.g. C,E,G (default: PB's significant, else the config's bo_factors).")
+@click.option("--budget", type=int, default=None, help="Most simulations, verification included (default: config).")
+@click.option("--tolerance-percent", type=float, default=None, help="Stop when a verified mean is this close (default: config, 1 %).")
+@click.option("--target", type=float, default=None, help="Target angle (default: config).")
+@handle_errors
+def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
+              quiet, responses, coded, out_dir, method, factors, budget, tolerance_percent, target):
+    """Calibrate to the target angle with few simulations (Bayesian optimisation)."""
+    from strawcal.stages.chain import run_bo_stage
+    from strawcal.stages.doe import parse_factors
+
+    if responses:
+        raise ConfigError("calibrate simulates; it does not replay a responses file")
+    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
+                  retry_failed, quiet, None, out_dir, "bo") as s:
+        summary = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator, out=s.out,
+                               factors=parse_factors(factors), budget=budget,
+                               tolerance_percent=tolerance_percent, target=target)
+    v = summary["verification"]
+    state = "verified" if summary["success"] else "NOT verified within tolerance"
+    click.echo(f"{state} after {summary['simulations_used']} simulations: "
+               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}) at "
+                  + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
+               + f"; noise sd {summary['noise']['gp_white_noise_sd_deg']:.2f} deg. Outputs in {s.out}/")
+    if not summary["success"]:
+        sys.exit(3)
 
 
 

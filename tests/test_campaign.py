@@ -134,3 +134,31 @@ def test_screening_narrows_the_factor_that_makes_columns_stand(config, tmp_path)
                       factors=["C", "G"], evaluator=ev)
     steps = _json.loads((tmp_path / "c" / "steepest" / "summary.json").read_text())["steps"]
     assert max(r["G"] for r in steps) <= 0.06 + 1e-12 and st["best_step"] >= 1
+
+
+def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
+    from strawcal.stages.bo import run_bo
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:strawcal.standin:paper_response", jobs=2)
+    s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=30)
+    assert s["success"] and s["simulations_used"] <= 30
+    v = s["verification"]
+    assert abs(v["mean_angle_deg"] - 42.3) <= 0.423 and v["n"] >= 3
+    # the stand-in's noise is 0.25 deg: the GP's estimate must be of that order
+    assert 0.05 < s["noise"]["gp_white_noise_sd_deg"] < 0.8
+    ident = s["identifiability"]
+    assert ident["reachable"] and ident["n_samples"] > 10
+    assert (tmp_path / "c" / "bo" / "history.csv").is_file()
+    assert (tmp_path / "c" / "bo" / "target_surface.png").is_file()
+    from strawcal.standin import noiseless
+    full = {**config.space.defaults(), **v["parameters"]}
+    assert abs(noiseless(full) - 42.3) < 0.6  # the verified point really is near the target
+
+
+def test_bo_reports_an_unreachable_target(config, tmp_path):
+    from strawcal.stages.bo import run_bo
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:strawcal.standin:paper_response", jobs=2)
+    s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=14, target=80.0)
+    assert not s["success"] and s["simulations_used"] == 14
+    assert s["identifiability"]["reachable"] is False

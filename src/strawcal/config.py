@@ -114,6 +114,10 @@ class Campaign:
     # which measured angle is a run's response: "image" (silhouettes measured like photos)
     # or "profile" (radial surface profiles from positions; less seed scatter, lower values)
     angle_method: str = field(default="image", metadata=_choice("image", "profile"))
+    # Bayesian optimisation: factors to calibrate when no PB screening is at hand
+    bo_factors: str = field(default="C,E,G", metadata={"kind": "codes"})
+    bo_budget: int = field(default=40, metadata=_num(5, 10000, integer=True))
+    bo_tolerance_percent: float = field(default=1.0, metadata=_num(0, 50, lo_open=True, unit="%"))
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,7 @@ class Config:
     space: ParameterSpace
     fidelities: dict[str, Fidelity]
     slurm: Slurm = Slurm()
+    measured: frozenset[str] = frozenset()   # codes whose default is a measured value
     source: str = "<default>"
 
     def fidelity(self, name: str) -> Fidelity:
@@ -251,6 +256,11 @@ def _check_value(where: str, value: Any, spec: dict[str, Any]) -> Any:
             raise ConfigError(f"{where} = {value!r} must be a Slurm time limit like '02:00:00' or "
                               "'1-00:00:00' (days-hours:minutes:seconds).")
         return value
+    if kind == "codes":
+        items = value.split(",") if isinstance(value, str) else None
+        if not items or any(c.strip() not in "ABCDEFG" or len(c.strip()) != 1 for c in items):
+            raise ConfigError(f"{where} = {value!r} must name factors by code, e.g. 'C,E,G'.")
+        return ",".join(c.strip() for c in items)
     if kind == "optional_name":
         return "" if value == "" else _check_value(where, value, _name())
     if kind == "name":
@@ -283,17 +293,18 @@ TOP_LEVEL = ("campaign", "material", "apparatus", "contact", "particles", "param
              "slurm")
 
 
-def _parse_space(table: Any) -> ParameterSpace:
+def _parse_space(table: Any) -> tuple[ParameterSpace, frozenset[str]]:
     if not isinstance(table, dict) or not table:
         raise ConfigError("[parameters] must define the contact parameters as [parameters.NAME] tables.")
     factors = []
+    measured: set[str] = set()
     for name, spec in table.items():
         if name not in ParameterSpace.KNOWN:
             raise ConfigError(f"unknown parameter {name!r}{_did_you_mean(name, ParameterSpace.KNOWN)};"
                               f" known: {', '.join(ParameterSpace.KNOWN)}.")
         if not isinstance(spec, dict):
             raise ConfigError(f"[parameters.{name}] must be a table with code, low, high, default.")
-        allowed = {"code", "low", "high", "default", "unit"}
+        allowed = {"code", "low", "high", "default", "unit", "measured"}
         for key in spec:
             if key not in allowed:
                 raise ConfigError(f"unknown key parameters.{name}.{key}{_did_you_mean(key, allowed)};"
@@ -309,9 +320,12 @@ def _parse_space(table: Any) -> ParameterSpace:
         lo_hi = ParameterSpace.KNOWN[name][2]
         vals = {k: _check_value(f"parameters.{name}.{k}", spec[k], _num(*lo_hi))
                 for k in ("low", "high", "default")}
+        if "measured" in spec:
+            if _check_value(f"parameters.{name}.measured", spec["measured"], _bool()):
+                measured.add(code)
         factors.append(Factor(code=code, name=name, unit=ParameterSpace.KNOWN[name][1],
                               low=vals["low"], high=vals["high"], default=vals["default"]))
-    return ParameterSpace(tuple(factors))
+    return ParameterSpace(tuple(factors)), frozenset(measured)
 
 
 def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
@@ -362,6 +376,7 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
                               f"{fid.rest_max_s}.")
         fidelities[name] = fid
 
+    space, measured = _parse_space(data.get("parameters"))
     return Config(
         campaign=_build(Campaign, data.get("campaign", {}), "campaign"),
         straw=_build(Material, material["straw"], "material.straw"),
@@ -369,7 +384,8 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         apparatus=_build(Apparatus, data["apparatus"], "apparatus"),
         contact=_build(Contact, data.get("contact", {}), "contact"),
         particles=particles,
-        space=_parse_space(data.get("parameters")),
+        space=space,
+        measured=measured,
         fidelities=fidelities,
         slurm=_build(Slurm, data.get("slurm", {}), "slurm"),
         source=source,

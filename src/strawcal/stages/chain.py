@@ -60,6 +60,26 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
     return summary
 
 
+def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, out: Path | None = None,
+                 factors: list[str] | None = None, budget: int | None = None,
+                 tolerance_percent: float | None = None, target: float | None = None) -> dict[str, Any]:
+    """BO on the named factors, else on the PB stage's significant ones (with its ranges),
+    else on the config's ``bo_factors``."""
+    from .bo import run_bo
+    from .doe import apply_ranges
+
+    d = Path(campaign_dir)
+    space = config.space
+    if (d / "pb" / "summary.json").is_file():
+        pb = read_summary(d / "pb", "run-pb")
+        space = apply_ranges(config, pb)
+        factors = factors or pb["significant"] or None
+    factors = factors or config.campaign.bo_factors.split(",")
+    return run_bo(config, out or d / "bo", evaluator, factors=factors, space=space, target=target,
+                  budget=budget or config.campaign.bo_budget,
+                  tolerance_percent=tolerance_percent or config.campaign.bo_tolerance_percent)
+
+
 def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
                  log=lambda msg: None) -> dict[str, Any]:
     """PB -> steepest -> CCD -> verify -> report, each stage into its own folder."""
@@ -144,7 +164,7 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
     for stage, title in (("pb", "Plackett-Burman screening"), ("steepest", "Steepest ascent"),
                          ("ccd", "Central composite design"),
                          ("pso-bp", "Surrogates: RSM, PSO-BP, Gaussian process"),
-                         ("verify", "Verification")):
+                         ("verify", "Verification"), ("bo", "Bayesian optimisation")):
         sdir = d / stage
         if not (sdir / "summary.json").is_file():
             md.append(f"\n## {title}\n\nnot run.\n")
@@ -184,6 +204,21 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                           + ".\n")
             else:
                 md.append(f"\n{opt.get('message')}\n")
+        elif stage == "bo":
+            v = s.get("verification")
+            md.append(f"{s['simulations_used']} simulations (budget {s['budget']}), "
+                      f"{'verified' if s['success'] else 'NOT verified'} within {s['tolerance_deg']:.3f} deg. "
+                      f"Noise: GP {s['noise']['gp_white_noise_sd_deg']:.3f} deg, replicates "
+                      f"{s['noise']['replicate_pooled_sd_deg']} deg.\n\n")
+            if v:
+                md.append(_table([{"parameter": k, "value": x} for k, x in v["parameters"].items()],
+                                 ["parameter", "value"]))
+                md.append(f"\nVerified {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {v['n']} "
+                          f"seeds (GP predicted {v['predicted_angle_deg']:.2f}).\n")
+            ident = s["identifiability"]
+            if ident.get("ranges"):
+                md.append("\nParameter sets predicted to hit the target (" + ident["rule"] + "): "
+                          + ", ".join(f"{k} {a:.4g}-{b:.4g}" for k, (a, b) in ident["ranges"].items()) + ".\n")
         elif stage == "pso-bp":
             md.append("Cross-validated on the CCD runs (the smaller LOO RMSE is recommended):\n\n")
             md.append(_table([{"model": k, **v} for k, v in s["cross_validation"].items()],

@@ -1,0 +1,275 @@
+"""Sample-efficient calibration: Gaussian-process Bayesian optimisation aimed at a target.
+
+The classical chain spends about 44 simulations. Here:
+
+1. an initial Sobol design of ``2k`` points in the factors' ranges, plus one replicate
+   (another seed) of its first point to seed the noise estimate;
+2. a GP (scikit-learn: constant x anisotropic RBF + white noise) on the coded inputs;
+   the white-noise level is the simulation noise, reported beside the pooled variance of
+   replicates;
+3. the target surface {x : mu(x) = target} of the GP mean is sampled; the candidate is its
+   point closest to the measured physical values of the config (``measured = true``
+   factors), else closest to the centre: that is the stated rule for an unidentifiable
+   surface;
+4. if the GP is confident there (P(|f - target| < tol) >= 0.5), the candidate is verified
+   with replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
+   least the config's verification seeds, at most the budget left); a verified mean within
+   tolerance stops the search;
+5. otherwise a batch (as many points as workers) is run: the candidate itself, then points
+   chosen by the straddle heuristic 1.96 sigma - |mu - target| (Bryan et al. 2005,
+   level-set estimation), one at a time with the GP conditioned on its own prediction
+   (kriging believer).
+The budget counts every simulation, verification included.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from scipy.stats import norm, qmc
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+from ..analysis.optimize import target_family
+from ..campaign import Evaluator
+from ..config import Config
+from ..errors import AnalysisError
+from ..space import ParameterSpace
+from .common import savefig, write_csv, write_summary
+
+
+def fit_noisy_gp(x: np.ndarray, y: np.ndarray, seed: int = 0, kernel=None) -> GaussianProcessRegressor:
+    """GP on coded inputs with a learned white-noise term (or a fixed, given kernel)."""
+    if kernel is None:
+        k = x.shape[1]
+        kernel = (ConstantKernel(1.0, (1e-2, 1e3)) * RBF(np.ones(k), (5e-2, 2e1))
+                  + WhiteKernel(0.05, (1e-6, 1e2)))
+        gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=4, random_state=seed)
+    else:
+        gp = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        gp.fit(x, y)
+    return gp
+
+
+def noise_sd(gp: GaussianProcessRegressor) -> float:
+    """The GP's white-noise standard deviation in degrees."""
+    params = gp.kernel_.get_params()
+    level = next(v for k, v in params.items() if k.endswith("noise_level"))
+    return float(math.sqrt(level) * gp._y_train_std)
+
+
+def latent_predict(gp: GaussianProcessRegressor, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and sd of the noise-free response (the white noise removed from the variance)."""
+    mu, sd = gp.predict(np.atleast_2d(x), return_std=True)
+    var = np.maximum(sd**2 - noise_sd(gp) ** 2, 1e-12)
+    return mu, np.sqrt(var)
+
+
+def pooled_replicate_sd(x: np.ndarray, y: np.ndarray) -> tuple[float | None, int]:
+    keys = [" ".join(f"{v:.9f}" for v in row) for row in x]
+    groups = pd.Series(y).groupby(pd.Series(keys))
+    ss = float(groups.apply(lambda g: ((g - g.mean()) ** 2).sum()).sum())
+    df = int((groups.size() - 1).sum())
+    return (math.sqrt(ss / df) if df > 0 else None), df
+
+
+def reference_point(space: ParameterSpace, measured: set[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Coded reference (measured values; centre elsewhere) and the weights of its coordinates."""
+    ref = np.zeros(len(space))
+    w = np.zeros(len(space))
+    for j, f in enumerate(space.factors):
+        if f.code in measured:
+            ref[j] = (f.default - f.center) / f.half_range
+            w[j] = 1.0
+    if not w.any():
+        w[:] = 1.0
+    return ref, w
+
+
+def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list[str],
+           space: ParameterSpace | None = None, target: float | None = None,
+           tolerance_percent: float = 1.0, budget: int = 40, batch: int | None = None,
+           seed: int | None = None, max_verify: int = 8) -> dict[str, Any]:
+    """Calibrate ``factors`` to the target with GP-BO; see the module docstring."""
+    out_dir = Path(out_dir)
+    target = config.campaign.target_angle_deg if target is None else float(target)
+    seed = config.campaign.seed if seed is None else int(seed)
+    tol = target * tolerance_percent / 100.0
+    space = (space or config.space).subset(factors)
+    k = len(space)
+    batch = batch or max(1, evaluator.jobs or 2)
+    n_init = max(2 * k, 4)
+    if budget < n_init + 1 + config.campaign.verification_seeds:
+        raise AnalysisError(f"a budget of {budget} simulations is too small: the initial design "
+                            f"needs {n_init + 1} and one verification {config.campaign.verification_seeds}")
+    measured = {f.code for f in space.factors if f.code in config.measured}
+    ref, weights = reference_point(space, measured)
+    rng_seed = seed
+    history: list[dict[str, Any]] = []
+    next_seed = [seed]
+
+    def simulate(points_coded: np.ndarray, kind: str, iteration: int, seeds=None) -> list[dict]:
+        nat = space.to_natural(points_coded)
+        pts = [dict(zip(space.codes, map(float, row), strict=True)) for row in nat]
+        if seeds is None:
+            seeds = list(range(next_seed[0], next_seed[0] + len(pts)))
+            next_seed[0] += len(pts)
+        res = evaluator.evaluate(pts, seeds, f"BO {kind} {iteration}")
+        for xc, r in zip(points_coded, res, strict=True):
+            ok = r["status"] == "ok" and r.get("angle_deg") is not None
+            history.append({"simulation": len(history) + 1, "iteration": iteration, "kind": kind,
+                            **{f"{c}_coded": float(v) for c, v in zip(space.codes, xc, strict=True)},
+                            **{c: float(v) for c, v in zip(space.codes, space.to_natural(xc[None, :])[0],
+                                                           strict=True)},
+                            "seed": r["seed"], "status": r["status"],
+                            "angle": r["angle_deg"] if ok else math.nan, "reason": r.get("reason", "")})
+        return res
+
+    init = qmc.scale(qmc.LatinHypercube(k, seed=rng_seed).random(n_init), -1, 1)
+    simulate(np.vstack([init, init[:1]]), "initial", 0)
+    verified: dict[str, Any] | None = None
+    iteration = 0
+    gp = None
+    while len(history) < budget:
+        iteration += 1
+        h = pd.DataFrame(history)
+        ok = h["angle"].notna().to_numpy()
+        X = h.loc[ok, [f"{c}_coded" for c in space.codes]].to_numpy(float)
+        y = h.loc[ok, "angle"].to_numpy(float)
+        if len(y) < 3:
+            raise AnalysisError(f"only {len(y)} of {len(h)} BO simulations gave an angle; see "
+                                f"{out_dir / 'history.csv'}")
+        gp = fit_noisy_gp(X, y, seed)
+        sigma_n = noise_sd(gp)
+        fam = target_family(lambda z, g=gp: latent_predict(g, z)[0], k, target, bound=1.0,
+                            tol=tol / 10, n_samples=1024, seed=seed + iteration)
+        if fam.reachable and len(fam.points):
+            d = np.sqrt((((fam.points - ref) ** 2) * weights).sum(axis=1))
+            cand = fam.points[int(np.argmin(d))]
+            mu_c, sd_c = latent_predict(gp, cand[None, :])
+            p_in = float(norm.cdf((target + tol - mu_c[0]) / sd_c[0]) - norm.cdf((target - tol - mu_c[0]) / sd_c[0]))
+        else:
+            cand, p_in = None, 0.0
+        left = budget - len(history)
+        if cand is not None and p_in >= 0.5 and left >= 1:
+            n_v = max(config.campaign.verification_seeds, math.ceil((1.5 * sigma_n / tol) ** 2))
+            n_v = min(n_v, max_verify, left)
+            vseeds = [seed + 100_000 + len(history) + i for i in range(n_v)]
+            res = simulate(np.repeat(cand[None, :], n_v, axis=0), "verify", iteration, vseeds)
+            angles = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
+            if angles.size:
+                mean = float(angles.mean())
+                sd = float(angles.std(ddof=1)) if angles.size > 1 else 0.0
+                attempt = {"iteration": iteration, "coded": cand.tolist(),
+                           "parameters": {f.name: float(v) for f, v in zip(space.factors, space.to_natural(cand[None, :])[0], strict=True)},
+                           "n": int(angles.size), "mean_angle_deg": mean, "sd_angle_deg": sd,
+                           "standard_error_deg": sd / math.sqrt(angles.size) if angles.size > 1 else None,
+                           "predicted_angle_deg": float(mu_c[0]), "p_within_tolerance": p_in,
+                           "within_tolerance": abs(mean - target) <= tol}
+                verified = attempt
+                if attempt["within_tolerance"]:
+                    break
+            continue
+        # exploration batch: the candidate itself (to firm it up), then straddle points with
+        # the GP conditioned on its own predictions (kriging believer)
+        cands = qmc.scale(qmc.Sobol(k, scramble=True, seed=seed + 7 * iteration).random(1024), -1, 1)
+        chosen = []
+        Xb, yb = X.copy(), y.copy()
+        gpb = gp
+        if cand is not None:
+            chosen.append(cand)
+            Xb = np.vstack([Xb, cand])
+            yb = np.append(yb, latent_predict(gp, cand[None, :])[0])
+            gpb = fit_noisy_gp(Xb, yb, seed, kernel=gp.kernel_)
+        for _ in range(min(batch, left) - len(chosen)):
+            mu, sd = latent_predict(gpb, cands)
+            score = 1.96 * sd - np.abs(mu - target)
+            j = int(np.argmax(score))
+            chosen.append(cands[j])
+            Xb = np.vstack([Xb, cands[j]])
+            yb = np.append(yb, mu[j])
+            gpb = fit_noisy_gp(Xb, yb, seed, kernel=gp.kernel_)
+            cands = np.delete(cands, j, axis=0)
+        simulate(np.array(chosen), "explore", iteration)
+
+    h = pd.DataFrame(history)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(out_dir / "history.csv", h)
+    ok = h["angle"].notna().to_numpy()
+    X = h.loc[ok, [f"{c}_coded" for c in space.codes]].to_numpy(float)
+    y = h.loc[ok, "angle"].to_numpy(float)
+    gp = fit_noisy_gp(X, y, seed)
+    rep_sd, rep_df = pooled_replicate_sd(X, y)
+    fam = target_family(lambda z: latent_predict(gp, z)[0], k, target, bound=1.0, tol=tol / 10,
+                        n_samples=2048, seed=seed)
+    ident: dict[str, Any] = {"reachable": fam.reachable,
+                             "reachable_range_deg": [fam.reachable_min, fam.reachable_max]}
+    if fam.reachable and len(fam.points):
+        nat = space.to_natural(fam.points)
+        fam_df = pd.DataFrame(nat, columns=space.names)
+        write_csv(out_dir / "target_surface.csv", fam_df)
+        ident.update(n_samples=int(len(nat)),
+                     ranges={n: [float(fam_df[n].min()), float(fam_df[n].max())] for n in space.names},
+                     correlations=fam_df.corr().round(3).to_dict() if len(nat) > 2 else {},
+                     rule="closest to the measured values of "
+                          + (", ".join(sorted(measured)) if measured else "none (so: closest to the centre)"))
+        _pairs_plot(fam_df, out_dir / "target_surface.png", target)
+    _history_plot(h, target, tol, out_dir / "history.png")
+    success = bool(verified and verified["within_tolerance"])
+    summary = {
+        "stage": "bo", "factors": space.codes, "target_angle_deg": target, "tolerance_deg": tol,
+        "tolerance_percent": tolerance_percent, "budget": budget, "batch": batch,
+        "simulations_used": int(len(h)), "n_failed": int((~ok).sum()),
+        "success": success, "verification": verified,
+        "parameters": verified["parameters"] if verified else None,
+        "noise": {"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
+                  "replicate_df": rep_df},
+        "identifiability": ident,
+        "ranges": {f.code: [f.low, f.high] for f in space.factors},
+    }
+    if verified:
+        summary["optimum"] = {"parameters": verified["parameters"],
+                              "predicted_angle_deg": verified["predicted_angle_deg"], "model": "gp"}
+    write_summary(out_dir, summary)
+    return summary
+
+
+def _history_plot(h: pd.DataFrame, target: float, tol: float, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for kind, marker in (("initial", "o"), ("explore", "s"), ("verify", "*")):
+        d = h[h["kind"] == kind]
+        ax.scatter(d["simulation"], d["angle"], marker=marker, label=kind, s=30 if kind != "verify" else 70)
+    ax.axhspan(target - tol, target + tol, color="g", alpha=0.2, label="target +- tolerance")
+    ax.set_xlabel("simulation")
+    ax.set_ylabel("angle (deg)")
+    ax.set_title("Bayesian optimisation history")
+    ax.legend(fontsize=8)
+    savefig(fig, path)
+
+
+def _pairs_plot(df: pd.DataFrame, path: Path, target: float) -> None:
+    cols = list(df.columns)
+    n = len(cols)
+    if n < 2:
+        return
+    fig, axes = plt.subplots(n - 1, n - 1, figsize=(3.2 * (n - 1), 3.0 * (n - 1)), squeeze=False)
+    for i in range(1, n):
+        for j in range(n - 1):
+            ax = axes[i - 1][j]
+            if j < i:
+                ax.scatter(df[cols[j]], df[cols[i]], s=4, alpha=0.5)
+                ax.set_xlabel(cols[j], fontsize=7)
+                ax.set_ylabel(cols[i], fontsize=7)
+            else:
+                ax.axis("off")
+    fig.suptitle(f"Parameter sets predicted to give {target:g} deg (GP mean)")
+    savefig(fig, path)
