@@ -15,6 +15,14 @@ import numpy as np
 from .errors import ConfigError
 
 
+def _round_sig(x: np.ndarray, digits: int) -> np.ndarray:
+    x = np.asarray(x, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mag = np.where(x != 0, np.floor(np.log10(np.abs(x))), 0)
+    scale = 10.0 ** (digits - 1 - mag)
+    return np.round(x * scale) / scale
+
+
 @dataclass(frozen=True)
 class Factor:
     """One contact parameter: Table 5 code, readable name, unit, design range, default."""
@@ -98,7 +106,9 @@ class ParameterSpace:
                               f"{len(self)} factors ({', '.join(self.codes)}).")
         centers = np.array([f.center for f in self.factors])
         halves = np.array([f.half_range for f in self.factors])
-        return centers + coded * halves
+        # 12 significant digits: the same level reached by different arithmetic (a narrowed
+        # range, say) must give the same run id
+        return _round_sig(centers + coded * halves, 12)
 
     def to_coded(self, natural: np.ndarray) -> np.ndarray:
         """Natural units (n x k) to coded levels."""
