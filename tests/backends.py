@@ -33,3 +33,10 @@ def standing_at_high_g(parameters, seed):
     if parameters["jkr_surface_energy"] > 0.07:
         return {"status": "standing", "reason": "the column did not collapse"}
     return paper_response(parameters, seed)
+
+
+def flaky_then_counting(parameters, seed):
+    """Crashes at high restitution while $STRAWCAL_TEST_FLAKY=1; otherwise `counting`."""
+    if os.environ.get("STRAWCAL_TEST_FLAKY") == "1" and parameters["restitution_straw_straw"] > 0.3:
+        raise RuntimeError("simulated crash")
+    return counting(parameters, seed)

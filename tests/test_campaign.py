@@ -162,3 +162,25 @@ def test_bo_reports_an_unreachable_target(config, tmp_path):
     s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=14, target=80.0)
     assert not s["success"] and s["simulations_used"] == 14
     assert s["identifiability"]["reachable"] is False
+
+
+def test_report_lists_failed_runs_and_retry_failed_reruns_only_them(config, tmp_path, monkeypatch):
+    from strawcal.stages.chain import write_report
+
+    log = tmp_path / "calls.txt"
+    monkeypatch.setenv("STRAWCAL_TEST_CALLS", str(log))
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:flaky_then_counting", jobs=2)
+    monkeypatch.setenv("STRAWCAL_TEST_FLAKY", "1")
+    with pytest.raises(Exception, match="only 6 of 12"):
+        run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    rep = write_report(config, tmp_path / "c").read_text()
+    assert rep.count("backend raised RuntimeError: simulated crash") == 6
+    monkeypatch.setenv("STRAWCAL_TEST_FLAKY", "0")
+    n_before = len(calls(log))
+    with pytest.raises(Exception, match="only 6 of 12"):  # without --retry-failed: kept as failed
+        run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    assert len(calls(log)) == n_before
+    ev_retry = Evaluator(config, tmp_path / "c", backend="python:tests.backends:flaky_then_counting",
+                         jobs=2, retry_failed=True)
+    s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev_retry)
+    assert len(calls(log)) == n_before + 6 and s["n_used"] == 12

@@ -166,16 +166,17 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                          ("pso-bp", "Surrogates: RSM, PSO-BP, Gaussian process"),
                          ("verify", "Verification"), ("bo", "Bayesian optimisation")):
         sdir = d / stage
+        res = _csv_rows(sdir / ("history.csv" if stage == "bo" else "results.csv"))
+        for r in res:
+            if r.get("status") not in ("ok", "replayed", None):
+                failed_runs.append({"stage": stage, "run": r.get("run", r.get("simulation")),
+                                    "status": r.get("status"), "reason": str(r.get("reason", ""))[:200]})
         if not (sdir / "summary.json").is_file():
-            md.append(f"\n## {title}\n\nnot run.\n")
+            md.append(f"\n## {title}\n\n" + ("its analysis did not complete; the runs are in "
+                      f"`{stage}/results.csv` and failed runs are listed below.\n" if res else "not run.\n"))
             continue
         s = json.loads((sdir / "summary.json").read_text())
         md.append(f"\n## {title}\n")
-        res = _csv_rows(sdir / "results.csv")
-        for r in res:
-            if r.get("status") not in ("ok", "replayed", None):
-                failed_runs.append({"stage": stage, "run": r.get("run"), "status": r.get("status"),
-                                    "reason": str(r.get("reason", ""))[:200]})
         if stage == "pb":
             for n in s.get("narrowed", []):
                 md.append(f"Standing columns: {n['reason']}; the range of {n['factor']} ({n['name']}) "
