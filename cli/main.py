@@ -271,7 +271,8 @@ def steepest(config_path, sets, fidelity, name, jobs, executor, scheduler, backe
         summary = run_steepest(s.cfg, s.out, pb_dir=Path(pb_dir) if pb_dir else s.campaign_dir / "pb",
                                factors=parse_factors(factors), responses=s.responses,
                                evaluator=s.evaluator, mode=mode, n_steps=steps)
-    click.echo(f"best step {summary['best_step']}: {summary['best_angle_deg']:.2f} deg "
+    click.echo(f"factors {', '.join(summary['factors'])} ({summary['factor_choice']}); "
+               f"best step {summary['best_step']}: {summary['best_angle_deg']:.2f} deg "
                f"({summary['best_relative_error_percent']:.2f} % from the target); CCD region "
                + ", ".join(f"{c} {r['center']:.4g} +- {r['half_range']:.3g}"
                            for c, r in summary["ccd_region"].items()) + f". Outputs in {s.out}/")

@@ -89,11 +89,9 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
     for n in pb.get("narrowed", []):
         log(f"  {n['reason']}: {n['factor']} narrowed from {n['from']} to {n['to']} and screened again")
     log(f"  significant: {', '.join(pb['significant']) or 'none'}")
-    factors = pb["significant"] or pb["ranking"][:3]
-    if not pb["significant"]:
-        log(f"  no factor is significant at p < {pb['alpha']}; following the top three {factors}")
     log("stage 2/6: steepest ascent")
-    st = run_steepest(config, d / "steepest", pb_dir=d / "pb", factors=factors, evaluator=evaluator)
+    st = run_steepest(config, d / "steepest", pb_dir=d / "pb", evaluator=evaluator)
+    log(f"  factors: {', '.join(st['factors'])} ({st['factor_choice']})")
     log(f"  best step {st['best_step']}: {st['best_angle_deg']:.2f} deg")
     log("stage 3/6: central composite design")
     try:
@@ -186,7 +184,8 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                       f"ranking {' > '.join(s['ranking'])}.\n\n")
             md.append(_table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"]))
         elif stage == "steepest":
-            md.append(f"Best step {s['best_step']} ({s['best_angle_deg']:.2f} deg, "
+            md.append(f"Factors: {', '.join(s['factors'])} ({s.get('factor_choice', '')}). "
+                      f"Best step {s['best_step']} ({s['best_angle_deg']:.2f} deg, "
                       f"{s['best_relative_error_percent']:.2f} %).\n\n")
             md.append(_table(s["steps"], [*s["factors"], "angle", "relative_error_percent", "status"]))
         elif stage == "ccd":

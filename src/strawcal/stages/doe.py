@@ -188,10 +188,15 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
     target = config.campaign.target_angle_deg
     n_steps = n_steps or config.campaign.steepest_steps
     effects: dict[str, float] = {}
+    fallback = ""
     full_space = config.space
     if pb_dir is not None and (Path(pb_dir) / "summary.json").is_file():
         pb = read_summary(pb_dir, "run-pb")
         effects = {k: float(v) for k, v in pb["effects"].items()}
+        if not factors and not pb["significant"]:
+            factors = pb["ranking"][:3]
+            fallback = (f"no factor was significant at p < {pb['alpha']}; following the three "
+                        f"largest effects {', '.join(factors)}")
         factors = factors or pb["significant"]
         full_space = apply_ranges(config, pb)
     if not factors:
@@ -238,6 +243,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
               "Steepest ascent", fig_path, hline=target)
     summary = {
         "stage": "steepest", "target_angle_deg": target, "factors": space.codes, "mode": mode,
+        "factor_choice": fallback or "the PB stage's significant factors (or --factors)",
         "best_step": best + 1, "best_angle_deg": float(table.loc[best, "angle"]),
         "best_relative_error_percent": float(table.loc[best, "relative_error_percent"]),
         "at_path_end": best in (0, len(table) - 1),
