@@ -158,3 +158,13 @@ def test_cli_replay_and_error_exit_codes(paper, tmp_path):
     assert "significant at p < 0.1: C, G, E" in r.output
     r = CliRunner().invoke(main, ["ccd", "--responses", str(tmp_path / "missing.csv"), "--out", str(tmp_path)])
     assert r.exit_code == 2 and "does not exist" in r.output
+
+
+def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):
+    from strawcal.stages.doe import feasible_region
+
+    region, notes = feasible_region(config, {"G": {"center": 0.01, "half_range": 0.01},
+                                             "C": {"center": 0.17, "half_range": 0.015}}, 1.68179)
+    assert region["G"]["center"] - 1.68179 * region["G"]["half_range"] >= 0.0
+    assert region["C"] == {"center": 0.17, "half_range": 0.015}
+    assert len(notes) == 1 and notes[0].startswith("G: centre 0.01 ->")

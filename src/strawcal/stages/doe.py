@@ -266,6 +266,25 @@ def _region_space(config: Config, region: dict[str, dict[str, float]]) -> Parame
     return space
 
 
+def feasible_region(config: Config, region: dict[str, dict[str, float]],
+                    alpha: float) -> tuple[dict[str, dict[str, float]], list[str]]:
+    """Shift a CCD region inwards so that its axial points (+-alpha) stay physically admissible
+    (a steepest-ascent optimum at the end of the path would put one below zero otherwise)."""
+    out, notes = {}, []
+    for code, r in region.items():
+        f = config.space.factor(code)
+        lo, hi = ParameterSpace.KNOWN[f.name][2]
+        c, h = r["center"], r["half_range"]
+        if 2 * alpha * h > hi - lo:
+            h = (hi - lo) / (2 * alpha)
+        new_c = min(max(c, lo + alpha * h), hi - alpha * h)
+        if new_c != c or h != r["half_range"]:
+            notes.append(f"{code}: centre {c:.6g} -> {new_c:.6g} so that the axial points stay in "
+                         f"[{lo:g}, {hi:g}]")
+        out[code] = {"center": new_c, "half_range": h}
+    return out, notes
+
+
 def _infer_region(natural: pd.DataFrame) -> dict[str, dict[str, float]]:
     region = {}
     for c in natural.columns:
@@ -287,6 +306,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg if target is None else target
     region: dict[str, dict[str, float]] | None = None
+    region_notes: list[str] = []
     if steepest_dir is not None and (Path(steepest_dir) / "summary.json").is_file():
         region = read_summary(steepest_dir, "steepest")["ccd_region"]
     if responses is not None:
@@ -321,6 +341,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
                                     "to use their config ranges")
             sub = config.space.subset(factors)
             region = {f.code: {"center": f.center, "half_range": f.half_range} for f in sub.factors}
+        region, region_notes = feasible_region(config, region, rotatable_alpha(len(region)))
         space = _region_space(config, region)
         coded_m, kinds = central_composite(len(space), config.campaign.ccd_center_points)
         design = _design_frame(space, coded_m, {"point_type": kinds})
@@ -351,6 +372,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
         "factor_names": {f.code: f.name for f in space.factors},
         "region": {f.code: {"center": f.center, "half_range": f.half_range, "low": f.low,
                             "high": f.high, "alpha": rotatable_alpha(k)} for f in space.factors},
+        "region_adjustments": region_notes,
         "n_runs": int(len(table)), "n_used": int(len(good)), "dropped": dropped + dropped_extra,
         "r2": rsm.r2, "adj_r2": rsm.adj_r2, "pred_r2": rsm.pred_r2, "press": rsm.press,
         "cv_percent": rsm.cv_percent, "adeq_precision": rsm.adeq_precision,
