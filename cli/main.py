@@ -303,6 +303,8 @@ def ccd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, r
                f"{summary['pred_r2']:.4f}, C.V. {summary['cv_percent']:.3f} %, adeq precision "
                f"{summary['adeq_precision']:.2f}")
     click.echo(summary["equation_coded"])
+    for w in summary.get("warnings", []):
+        click.echo(f"warning: {w}", err=True)
     opt = summary["optimum"]
     if opt.get("reachable"):
         click.echo("optimum (closest to centre): " + ", ".join(
@@ -432,6 +434,8 @@ def pso_bp_cmd(config_path, responses, coded, factors, name, target, seed, hidde
     click.echo(f"optimum ({o['model']}): " + ", ".join(f"{k}={v:.4g}" for k, v in o["parameters"].items())
                + f" -> {o['predicted_angle_deg']:.3f} deg; PSO-BP's own: "
                + ", ".join(f"{k}={v:.4g}" for k, v in s["optimum_pso_bp"]["parameters"].items()))
+    if not o["hits_target"]:
+        click.echo("warning: " + o["message"], err=True)
     click.echo(f"{s['wall_time_s']:.1f} s. Outputs in {out}/ (network: {s['model_file']})")
 
 

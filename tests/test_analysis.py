@@ -168,3 +168,15 @@ def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):
     assert region["G"]["center"] - 1.68179 * region["G"]["half_range"] >= 0.0
     assert region["C"] == {"center": 0.17, "half_range": 0.015}
     assert len(notes) == 1 and notes[0].startswith("G: centre 0.01 ->")
+
+
+def test_ccd_warns_when_noise_dominates(config, paper, tmp_path):
+    d = pd.read_csv(paper / "table10_ccd.csv")
+    d["angle"] = 42 + np.random.default_rng(1).normal(0, 3, len(d))
+    f = tmp_path / "noise.csv"
+    d.to_csv(f, index=False)
+    s = run_ccd(config, tmp_path / "o", responses=f, coded=True, factors=["C", "E", "G"])
+    assert any("not significant" in w for w in s["warnings"])
+    good = run_ccd(config, tmp_path / "g", responses=paper / "table10_ccd.csv", coded=True,
+                   factors=["C", "E", "G"])
+    assert good["warnings"] == []

@@ -192,6 +192,8 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
             md.append(f"R2 {s['r2']:.4f}, adjusted R2 {s['adj_r2']:.4f}, predicted R2 {s['pred_r2']:.4f}, "
                       f"C.V. {s['cv_percent']:.3f} %, adequate precision {s['adeq_precision']:.2f}.\n\n"
                       f"`{s['equation_coded']}` (coded)\n\n`{s['equation_natural']}` (natural)\n\n")
+            for w in s.get("warnings", []):
+                md.append(f"**Warning**: {w}.\n\n")
             md.append(_table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"]))
             opt = s["optimum"]
             if opt.get("reachable"):
@@ -232,6 +234,8 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                             "restart max": o["spread"][k]["max"]} for k, v in o["parameters"].items()],
                           ["parameter", "value", "restart min", "restart max"]))
             md.append(f"\nPredicted {o['predicted_angle_deg']:.2f} deg.\n")
+            if not o.get("hits_target", True):
+                md.append(f"\n**Warning**: {o['message']}.\n")
         elif stage == "verify":
             md.append(f"Calibrated parameters (optimum of `{Path(s['from']).name}`, model "
                       f"{s['model']}):\n\n" + _table([{"parameter": k, "value": v}

@@ -367,8 +367,19 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     optimum = optimise_to_target(rsm.predict_coded, space, target, bound, config,
                                  pi=rsm.prediction_interval, seed=config.campaign.seed)
     _ccd_figures(rsm, space, X.to_numpy(float), good["angle"].to_numpy(), out_dir, target)
+    warnings_ = []
+    model_p = float(rsm.anova.iloc[0]["p"])
+    if not model_p < 0.05:
+        warnings_.append(f"the quadratic model is not significant (p = {model_p:.3g}): noise dominates "
+                         "the response at this fidelity; the optimum is not trustworthy")
+    if rsm.adeq_precision < 4:
+        warnings_.append(f"adequate precision {rsm.adeq_precision:.2f} is below 4 (Design-Expert's "
+                         "threshold): the signal does not stand out of the noise")
+    if rsm.pred_r2 < 0:
+        warnings_.append(f"predicted R2 is negative ({rsm.pred_r2:.3f}): the model predicts new runs worse "
+                         "than their mean; add replicates, use a higher fidelity, or `campaign --method bo`")
     summary = {
-        "stage": "ccd", "target_angle_deg": target, "factors": space.codes,
+        "stage": "ccd", "target_angle_deg": target, "factors": space.codes, "warnings": warnings_,
         "factor_names": {f.code: f.name for f in space.factors},
         "region": {f.code: {"center": f.center, "half_range": f.half_range, "low": f.low,
                             "high": f.high, "alpha": rotatable_alpha(k)} for f in space.factors},

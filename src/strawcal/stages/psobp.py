@@ -127,7 +127,12 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
 
     def optimum(inv, model_name):
         sols = inv["solutions"]
-        return {"model": model_name,
+        hits = abs(inv["predicted"] - target) <= 0.1
+        return {"model": model_name, "hits_target": bool(hits),
+                "message": "" if hits else (
+                    f"{model_name} cannot reach {target:g} deg inside the data's ranges; its closest "
+                    f"prediction is {inv['predicted']:.2f} deg (a flat or noise-dominated fit: see the "
+                    "cross-validation)"),
                 "parameters": {n: float(v) for n, v in zip(names, inv["x"], strict=True)},
                 "predicted_angle_deg": inv["predicted"],
                 "predicted_by_models": {m: float(full[m](inv["x"][None, :])[0]) for m in full},
