@@ -44,6 +44,21 @@ def main():
         fmt = lambda x: f"{x:.2f}" if isinstance(x, float) else "-"  # noqa: E731
         print(f"{name:>6} {v:7.3f} {r['seed']:>10} {r['status']:>9} {fmt(img.get('angle_deg')):>10} "
               f"{fmt(img.get('sd_deg')):>6} {fmt(prof.get('angle_deg')):>12} {fmt(r.get('wall_time_s')):>7}")
+    print("means over seeds (ok runs):")
+    for (name, v), vals in _means([lab for lab in labels for _ in range(a.seeds)], res).items():
+        img = [i for i, _ in vals if i is not None]
+        prof = [p for _, p in vals if p is not None]
+        print(f"  {name} = {v:.3f}: image {sum(img) / len(img):.2f} deg, profile "
+              f"{sum(prof) / len(prof):.2f} deg (n = {len(vals)})")
+
+
+def _means(labels, res):
+    out = {}
+    for lab, r in zip(labels, res, strict=True):
+        if r["status"] == "ok":
+            out.setdefault(lab, []).append(((r.get("image") or {}).get("angle_deg"),
+                                            (r.get("profile") or {}).get("angle_deg")))
+    return out
 
 
 if __name__ == "__main__":
