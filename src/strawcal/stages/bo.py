@@ -2,20 +2,22 @@
 
 The classical chain spends about 44 simulations. Here:
 
-1. an initial Sobol design of ``2k`` points in the factors' ranges, plus one replicate
+1. an initial Latin-hypercube design of ``k + 2`` points in the factors' ranges, plus one replicate
    (another seed) of its first point to seed the noise estimate;
 2. a GP (scikit-learn: constant x anisotropic RBF + white noise) on the coded inputs;
    the white-noise level is the simulation noise, reported beside the pooled variance of
    replicates;
-3. the target surface {x : mu(x) = target} of the GP mean is sampled; the candidate is its
-   point closest to the measured physical values of the config (``measured = true``
-   factors), else closest to the centre: that is the stated rule for an unidentifiable
-   surface;
-4. if the GP is confident there (P(|f - target| < tol) >= 0.5), the candidate is verified
+3. the target surface {x : mu(x) = target} of the GP mean is sampled; among its points
+   where the GP is confident (P(|f - target| < tol) >= 0.5) the candidate is the one
+   closest to the measured physical values of the config (``measured = true`` factors),
+   else closest to the centre: that is the stated rule for an unidentifiable surface;
+4. if there is such a point, it is verified
    with replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
-   least the config's verification seeds, at most the budget left); a verified mean within
-   tolerance stops the search;
-5. otherwise a batch (as many points as workers) is run: the candidate itself, then points
+   least the config's verification seeds, at most the budget left), run one batch at a time
+   and stopped early once the mean is clearly off; a verified mean within tolerance stops
+   the search;
+5. otherwise a batch (as many points as workers) is run: the surface point closest to the
+   measured values (to firm it up), then points
    chosen by the straddle heuristic 1.96 sigma - |mu - target| (Bryan et al. 2005,
    level-set estimation), one at a time with the GP conditioned on its own prediction
    (kriging believer).
@@ -98,7 +100,8 @@ def reference_point(space: ParameterSpace, measured: set[str]) -> tuple[np.ndarr
 def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list[str],
            space: ParameterSpace | None = None, target: float | None = None,
            tolerance_percent: float = 1.0, budget: int = 40, batch: int | None = None,
-           seed: int | None = None, max_verify: int = 8) -> dict[str, Any]:
+           seed: int | None = None, max_verify: int = 8,
+           n_init: int | None = None) -> dict[str, Any]:
     """Calibrate ``factors`` to the target with GP-BO; see the module docstring."""
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg if target is None else float(target)
@@ -107,7 +110,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     space = (space or config.space).subset(factors)
     k = len(space)
     batch = batch or max(1, evaluator.jobs or 2)
-    n_init = max(2 * k, 4)
+    n_init = n_init or k + 2
     if budget < n_init + 1 + config.campaign.verification_seeds:
         raise AnalysisError(f"a budget of {budget} simulations is too small: the initial design "
                             f"needs {n_init + 1} and one verification {config.campaign.verification_seeds}")
@@ -154,17 +157,29 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                             tol=tol / 10, n_samples=1024, seed=seed + iteration)
         if fam.reachable and len(fam.points):
             d = np.sqrt((((fam.points - ref) ** 2) * weights).sum(axis=1))
-            cand = fam.points[int(np.argmin(d))]
-            mu_c, sd_c = latent_predict(gp, cand[None, :])
-            p_in = float(norm.cdf((target + tol - mu_c[0]) / sd_c[0]) - norm.cdf((target - tol - mu_c[0]) / sd_c[0]))
+            mu_f, sd_f = latent_predict(gp, fam.points)
+            p_f = norm.cdf((target + tol - mu_f) / sd_f) - norm.cdf((target - tol - mu_f) / sd_f)
+            ok_f = p_f >= 0.5
+            # the rule (closest to the measured values) among the points the GP is sure of;
+            # with none, the closest point overall is where to explore next
+            pick = int(np.argmin(np.where(ok_f, d, np.inf))) if ok_f.any() else int(np.argmin(d))
+            cand, p_in, sd_c, mu_c = fam.points[pick], float(p_f[pick]), sd_f[pick:pick + 1], mu_f[pick:pick + 1]
+            confident = bool(ok_f[pick])
         else:
-            cand, p_in = None, 0.0
+            cand, p_in, confident = None, 0.0, False
         left = budget - len(history)
-        if cand is not None and p_in >= 0.5 and left >= 1:
+        if confident and left >= 1:
             n_v = max(config.campaign.verification_seeds, math.ceil((1.5 * sigma_n / tol) ** 2))
             n_v = min(n_v, max_verify, left)
             vseeds = [seed + 100_000 + len(history) + i for i in range(n_v)]
-            res = simulate(np.repeat(cand[None, :], n_v, axis=0), "verify", iteration, vseeds)
+            # in chunks of one batch: stop early once the mean is clearly off the target
+            res = []
+            while len(res) < n_v:
+                chunk = vseeds[len(res):len(res) + batch]
+                res += simulate(np.repeat(cand[None, :], len(chunk), axis=0), "verify", iteration, chunk)
+                got = [r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None]
+                if got and abs(np.mean(got) - target) - tol > 2 * sigma_n / math.sqrt(len(got)):
+                    break
             angles = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
             if angles.size:
                 mean = float(angles.mean())
