@@ -163,7 +163,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             # the rule (closest to the measured values) among the points the GP is sure of;
             # with none, the closest point overall is where to explore next
             pick = int(np.argmin(np.where(ok_f, d, np.inf))) if ok_f.any() else int(np.argmin(d))
-            cand, p_in, sd_c, mu_c = fam.points[pick], float(p_f[pick]), sd_f[pick:pick + 1], mu_f[pick:pick + 1]
+            cand, p_in, mu_c = fam.points[pick], float(p_f[pick]), mu_f[pick:pick + 1]
             confident = bool(ok_f[pick])
         else:
             cand, p_in, confident = None, 0.0, False
