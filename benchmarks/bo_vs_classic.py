@@ -47,7 +47,8 @@ def main():
             b = run_bo(cfg, Path(tmp) / "bo" / "bo", ev, factors=["C", "E", "G"], budget=40)
         b_mean = b["verification"]["mean_angle_deg"] if b["verification"] else None
         rows.append((s, c_used, c_mean, c_ok, b["simulations_used"], b_mean, b["success"]))
-        print(f"seed {s:2d}: classical {c_used:3d} sims, verified {c_mean:.2f} ({'ok' if c_ok else 'miss'}); "
+        c_txt = "no optimum" if c_mean is None else f"{c_mean:.2f}"
+        print(f"seed {s:2d}: classical {c_used:3d} sims, verified {c_txt} ({'ok' if c_ok else 'miss'}); "
               f"bo {b['simulations_used']:3d} sims, verified "
               f"{b_mean if b_mean is None else round(b_mean, 2)} ({'ok' if b['success'] else 'miss'})", flush=True)
     c_need = [r[1] if r[3] else float("inf") for r in rows]
