@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import functools
 import json
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -82,10 +85,20 @@ def load(config_path, overrides=None):
     return load_config(config_path, overrides or {})
 
 
+def _on_sigterm(signum, frame):
+    from strawcal.runner import kill_all
+
+    kill_all()
+    click.echo("strawcal: terminated; finished runs are kept, rerun to resume.", err=True)
+    os._exit(143)
+
+
 @click.group(epilog=EPILOG, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="strawcal")
 def main():
     """Calibrate DEM contact parameters of straw against a measured angle of repose."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
 
 
 @main.command()

@@ -63,3 +63,27 @@ def test_existing_output_is_never_overwritten(fake_liggghts, tmp_path):
     (tmp_path / "run" / "result.json").write_text("{}")
     r, _ = _simulate(tmp_path)
     assert r.exit_code == 2 and "is not empty" in r.output
+
+
+def test_sigterm_kills_the_liggghts_children(fake_liggghts, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = fake_liggghts("echo $$ > pid.txt; sleep 60")
+    env = {**os.environ, "STRAWCAL_LIGGGHTS": str(script)}
+    p = subprocess.Popen([sys.executable, "-m", "strawcal_cli.main", "simulate", "--fidelity", "tiny",
+                          "--out", str(tmp_path / "run")], env=env, stderr=subprocess.PIPE, text=True)
+    pid_file = tmp_path / "run" / "pid.txt"
+    deadline = time.time() + 30
+    while not (pid_file.exists() and pid_file.read_text().strip()) and time.time() < deadline:
+        time.sleep(0.05)
+    child = int(pid_file.read_text())
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=20) == 143
+    time.sleep(0.3)
+    alive = os.path.exists(f"/proc/{child}") and "zombie" not in open(f"/proc/{child}/status").read().lower()
+    assert not alive, "the LIGGGHTS child outlived a SIGTERM'd strawcal"
+    assert not (tmp_path / "run" / "result.json").exists()

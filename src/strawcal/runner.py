@@ -15,6 +15,7 @@ import re
 import shutil
 import signal
 import subprocess
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,8 @@ from pathlib import Path
 from .errors import SimulationError
 
 LOG_NAME = "log.liggghts"
+_LIVE: set[subprocess.Popen] = set()  # running LIGGGHTS processes, killed by kill_all()
+_LIVE_LOCK = threading.Lock()
 STDOUT_NAME = "stdout.txt"
 ENV_BINARY = "STRAWCAL_LIGGGHTS"
 
@@ -137,6 +140,8 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
                                     stdin=subprocess.DEVNULL, start_new_session=True)
         except OSError as exc:
             raise SimulationError(f"could not start {binary}: {exc}") from None
+        with _LIVE_LOCK:
+            _LIVE.add(proc)
         try:
             returncode = proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
@@ -145,6 +150,9 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
         except BaseException:
             _kill_group(proc)  # Ctrl-C or a killed campaign must not leave LIGGGHTS running
             raise
+        finally:
+            with _LIVE_LOCK:
+                _LIVE.discard(proc)
     wall = time.perf_counter() - start
 
     text = ""
@@ -170,6 +178,19 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     else:
         status, reason = "ok", ""
     return RunOutcome(status, reason, returncode, wall, log, phases, warnings)
+
+
+def kill_all() -> int:
+    """Kill every LIGGGHTS process this interpreter started that is still running (for a
+    SIGTERM'd campaign: LIGGGHTS runs in its own session and would otherwise go on)."""
+    with _LIVE_LOCK:
+        procs = list(_LIVE)
+    for p in procs:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+    return len(procs)
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
