@@ -110,6 +110,28 @@ def rolling_coefficients(config: Config, straw_straw: float, straw_steel: float)
     return [[straw_straw * factor, straw_steel], [straw_steel, straw_steel]]
 
 
+def contact_matrices(config: Config, p: dict[str, float], radius_m: float,
+                     similarity: float = 1.0) -> dict[str, Any]:
+    """Per type-pair matrices (1 = straw, 2 = steel) of restitution, friction, rolling
+    friction and sjkr energy density for natural parameter values ``p``."""
+    e_ss = effective_modulus(config.straw, config.straw)
+    e_sw = effective_modulus(config.straw, config.steel)
+    gamma = p["jkr_surface_energy"]
+    k_ss = similarity * sjkr_energy_density(gamma, e_ss, effective_radius(radius_m, radius_m))
+    k_sw = similarity * sjkr_energy_density(gamma, e_sw, effective_radius(radius_m, None))
+    return {
+        "restitution": [[p["restitution_straw_straw"], p["restitution_straw_steel"]],
+                        [p["restitution_straw_steel"], p["restitution_straw_steel"]]],
+        "friction": [[p["static_friction_straw_straw"], p["static_friction_straw_steel"]],
+                     [p["static_friction_straw_steel"], p["static_friction_straw_steel"]]],
+        "rolling_friction": rolling_coefficients(config, p["rolling_friction_straw_straw"],
+                                                 p["rolling_friction_straw_steel"]),
+        "cohesion": [[k_ss, k_sw], [k_sw, 0.0]],
+        "cohesion_energy_density_straw_straw": k_ss,
+        "cohesion_energy_density_straw_steel": k_sw,
+    }
+
+
 def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, Any], list[StrawTemplate]]:
     """The validated template context of a run (numbers and keywords only)."""
     fid: Fidelity = config.fidelity(spec.fidelity)
@@ -137,12 +159,8 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
     lift_dist = height_cyl + clearance
     straw_e = config.straw.youngs_modulus_pa
 
-    e_ss = effective_modulus(config.straw, config.straw)
-    e_sw = effective_modulus(config.straw, config.steel)
-    gamma = p["jkr_surface_energy"]
     similarity = fid.effective_cohesion_scale  # see Fidelity.cohesion_scale
-    k_ss = similarity * sjkr_energy_density(gamma, e_ss, effective_radius(r, r))
-    k_sw = similarity * sjkr_energy_density(gamma, e_sw, effective_radius(r, None))
+    matrices = contact_matrices(config, p, r, similarity)
 
     seeds = liggghts_seeds(spec.seed, len(templates) + 2)
     ctx: dict[str, Any] = {
@@ -161,15 +179,7 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
         "poisson_straw": config.straw.poisson_ratio,
         "poisson_steel": config.steel.poisson_ratio,
         "density_straw": config.straw.density_kg_m3,
-        "restitution": [[p["restitution_straw_straw"], p["restitution_straw_steel"]],
-                        [p["restitution_straw_steel"], p["restitution_straw_steel"]]],
-        "friction": [[p["static_friction_straw_straw"], p["static_friction_straw_steel"]],
-                     [p["static_friction_straw_steel"], p["static_friction_straw_steel"]]],
-        "rolling_friction": rolling_coefficients(config, p["rolling_friction_straw_straw"],
-                                                 p["rolling_friction_straw_steel"]),
-        "cohesion": [[k_ss, k_sw], [k_sw, 0.0]],
-        "cohesion_energy_density_straw_straw": k_ss,
-        "cohesion_energy_density_straw_steel": k_sw,
+        **matrices,
         "cohesion_similarity_scale": similarity,
         "rolling_model": config.contact.rolling_friction_model,
         "tangential_reduce": "on" if config.contact.tangential_reduce else "off",

@@ -17,9 +17,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from .cohesion import CONVERSION_TEXT, effective_modulus, effective_radius, sjkr_energy_density
+from .cohesion import CONVERSION_TEXT
 from .config import Config, default_config_text, load_config, parse_config
-from .deck import rolling_coefficients
+from .deck import contact_matrices
 from .errors import InputError
 
 ENV_DB = "STRAWCAL_DB"
@@ -204,10 +204,7 @@ def liggghts_include(props: dict[str, Any], ps: dict[str, Any]) -> str:
     p = {**cfg.space.defaults(), **ps["parameters"]}
     cfg.space.validate_point(p)
     r = cfg.particles.sphere_radius_mm * 1e-3
-    gamma = p["jkr_surface_energy"]
-    k_ss = sjkr_energy_density(gamma, effective_modulus(cfg.straw, cfg.straw), effective_radius(r, r))
-    k_sw = sjkr_energy_density(gamma, effective_modulus(cfg.straw, cfg.steel), effective_radius(r, None))
-    rf = rolling_coefficients(cfg, p["rolling_friction_straw_straw"], p["rolling_friction_straw_steel"])
+    m = contact_matrices(cfg, p, r)  # full-size k: no fidelity similarity scale
 
     def pairs(m):
         return " ".join(f"{v:.10g}" for row in m for v in row)
@@ -225,13 +222,9 @@ def liggghts_include(props: dict[str, Any], ps: dict[str, Any]) -> str:
         f"{cfg.steel.youngs_modulus_pa:.10g}",
         f"fix m2 all property/global poissonsRatio peratomtype {cfg.straw.poisson_ratio:.10g} "
         f"{cfg.steel.poisson_ratio:.10g}",
-        "fix m3 all property/global coefficientRestitution peratomtypepair 2 " + pairs(
-            [[p["restitution_straw_straw"], p["restitution_straw_steel"]],
-             [p["restitution_straw_steel"], p["restitution_straw_steel"]]]),
-        "fix m4 all property/global coefficientFriction peratomtypepair 2 " + pairs(
-            [[p["static_friction_straw_straw"], p["static_friction_straw_steel"]],
-             [p["static_friction_straw_steel"], p["static_friction_straw_steel"]]]),
-        "fix m5 all property/global coefficientRollingFriction peratomtypepair 2 " + pairs(rf),
-        "fix m6 all property/global cohesionEnergyDensity peratomtypepair 2 " + pairs([[k_ss, k_sw], [k_sw, 0.0]]),
+        "fix m3 all property/global coefficientRestitution peratomtypepair 2 " + pairs(m["restitution"]),
+        "fix m4 all property/global coefficientFriction peratomtypepair 2 " + pairs(m["friction"]),
+        "fix m5 all property/global coefficientRollingFriction peratomtypepair 2 " + pairs(m["rolling_friction"]),
+        "fix m6 all property/global cohesionEnergyDensity peratomtypepair 2 " + pairs(m["cohesion"]),
     ]
     return "\n".join(lines) + "\n"

@@ -22,7 +22,7 @@ from .dump import read_dump
 from .errors import InputError, SimulationError, StrawcalError
 from .geometric import is_standing, pile_shape, profile_angle
 from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
-from .store import atomic_write_json, atomic_write_text
+from .store import atomic_write_json, atomic_write_text, json_safe
 
 RESULT_NAME = "result.json"
 STATUSES = ("ok", "failed", "timeout", "unstable", "standing")
@@ -54,22 +54,12 @@ class RunResult:
     phases: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        return _clean(asdict(self))
+        return json_safe(asdict(self))
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RunResult:
         known = {f for f in cls.__dataclass_fields__}
         return cls(**{k: v for k, v in data.items() if k in known})
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
 
 
 RUN_README = """# strawcal run {run_id}

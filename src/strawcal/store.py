@@ -27,6 +27,24 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
+def json_safe(obj: Any) -> Any:
+    """Non-finite floats become None (strict JSON); numpy scalars and arrays become Python."""
+    import math
+
+    import numpy as np
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path: Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n")
 

@@ -35,6 +35,14 @@ def _check_xy(X: pd.DataFrame, y: np.ndarray, n_params: int, what: str) -> None:
         raise AnalysisError(f"{what}: the response is constant ({y[0]:g}) so nothing can be fitted")
 
 
+def pure_error(x: np.ndarray, y: np.ndarray) -> tuple[float, int]:
+    """Sum of squares and degrees of freedom of replicates (rows with equal x)."""
+    keys = [" ".join(f"{v:.6f}" for v in r) for r in np.atleast_2d(np.asarray(x, float))]
+    groups = pd.Series(np.asarray(y, float)).groupby(pd.Series(keys))
+    ss = float(groups.apply(lambda g: ((g - g.mean()) ** 2).sum()).sum())
+    return ss, int((groups.size() - 1).sum())
+
+
 def _anova_row(source, ss, df, mse_resid, df_resid):
     ms = ss / df if df else math.nan
     f = ms / mse_resid if mse_resid > 0 and df else math.nan
@@ -174,10 +182,7 @@ def fit_rsm(coded: pd.DataFrame, y: np.ndarray, centers: np.ndarray, halves: np.
     rows.append({"source": "Residual", "sum_sq": model.ssr, "df": df_resid, "mean_sq": mse,
                  "F": math.nan, "p": math.nan})
     # Lack of fit against pure error from replicated points.
-    keys = [" ".join(f"{v:.6f}" for v in r) for r in coded.to_numpy(float)]
-    groups = pd.Series(y).groupby(pd.Series(keys))
-    pure_ss = float(groups.apply(lambda g: ((g - g.mean()) ** 2).sum()).sum())
-    pure_df = int((groups.size() - 1).sum())
+    pure_ss, pure_df = pure_error(coded.to_numpy(float), y)
     lof = {"lack_of_fit_ss": math.nan, "lack_of_fit_df": 0, "pure_error_ss": pure_ss,
            "pure_error_df": pure_df, "F": math.nan, "p": math.nan}
     if pure_df > 0 and df_resid - pure_df > 0:

@@ -39,15 +39,20 @@ def central_composite(n_factors: int, center_points: int = 9) -> tuple[np.ndarra
     m = pyDOE3.ccdesign(n_factors, center=(0, center_points), alpha="r", face="ccc")
     a = rotatable_alpha(n_factors)
     m[np.isclose(np.abs(m), a, atol=1e-6)] = np.sign(m[np.isclose(np.abs(m), a, atol=1e-6)]) * a
+    return m, point_types(m)
+
+
+def point_types(coded: np.ndarray) -> list[str]:
+    """'centre', 'factorial' (all +-1) or 'axial' for each coded CCD row."""
     kinds = []
-    for row in m:
-        if np.allclose(row, 0):
+    for row in np.atleast_2d(coded):
+        if np.allclose(row, 0, atol=1e-6):
             kinds.append("centre")
-        elif np.all(np.isclose(np.abs(row), 1)):
+        elif np.all(np.isclose(np.abs(row), 1, atol=1e-3)):
             kinds.append("factorial")
         else:
             kinds.append("axial")
-    return m, kinds
+    return kinds
 
 
 def steepest_ascent_path(effects: np.ndarray, n_steps: int, mode: str = "paper",

@@ -39,6 +39,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
+from ..analysis.models import pure_error
 from ..analysis.optimize import target_family
 from ..campaign import Evaluator
 from ..config import Config
@@ -77,10 +78,7 @@ def latent_predict(gp: GaussianProcessRegressor, x: np.ndarray) -> tuple[np.ndar
 
 
 def pooled_replicate_sd(x: np.ndarray, y: np.ndarray) -> tuple[float | None, int]:
-    keys = [" ".join(f"{v:.9f}" for v in row) for row in x]
-    groups = pd.Series(y).groupby(pd.Series(keys))
-    ss = float(groups.apply(lambda g: ((g - g.mean()) ** 2).sum()).sum())
-    df = int((groups.size() - 1).sum())
+    ss, df = pure_error(x, y)
     return (math.sqrt(ss / df) if df > 0 else None), df
 
 

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..errors import AnalysisError, InputError  # noqa: E402
-from ..store import atomic_write_json, atomic_write_text  # noqa: E402
+from ..store import atomic_write_json, atomic_write_text, json_safe  # noqa: E402
 
 SUMMARY = "summary.json"
 
@@ -25,21 +25,7 @@ def write_csv(path: Path, df: pd.DataFrame) -> None:
 
 
 def write_summary(out: Path, summary: dict[str, Any]) -> None:
-    atomic_write_json(out / SUMMARY, _finite(summary))
-
-
-def _finite(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _finite(obj.item())
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    return obj
+    atomic_write_json(out / SUMMARY, json_safe(summary))
 
 
 def read_summary(stage_dir: Path, stage: str) -> dict[str, Any]:

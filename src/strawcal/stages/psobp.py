@@ -17,24 +17,13 @@ import numpy as np
 import pandas as pd
 
 from ..config import Config
+from ..design.doe import point_types
 from ..errors import AnalysisError, InputError
 from ..responses import read_responses
 from ..surrogate.bpnn import BPSettings, settings_json, train_pso_bp
 from ..surrogate.compare import bp_fitter, cross_validate, fit_gp, fit_quadratic, stratified_split
 from ..surrogate.pso import PSOSettings, pso_minimize
 from .common import predicted_vs_actual, savefig, write_csv, write_summary
-
-
-def _point_types(coded: np.ndarray) -> list[str]:
-    kinds = []
-    for row in coded:
-        if np.allclose(row, 0, atol=1e-6):
-            kinds.append("centre")
-        elif np.all(np.isclose(np.abs(row), 1, atol=1e-3)):
-            kinds.append("factorial")
-        else:
-            kinds.append("axial")
-    return kinds
 
 
 def load_ccd_data(config: Config, *, responses: Path | None, coded: bool, ccd_dir: Path | None,
@@ -57,7 +46,7 @@ def load_ccd_data(config: Config, *, responses: Path | None, coded: bool, ccd_di
         mid = 0.5 * (nat.min(axis=0) + nat.max(axis=0))
         half = np.array([np.min(np.abs(np.unique(c) - m)[np.abs(np.unique(c) - m) > 1e-12])
                          if np.ptp(c) > 0 else 1.0 for c, m in zip(nat.T, mid, strict=True)])
-        kinds = _point_types((nat - mid) / half)
+        kinds = point_types((nat - mid) / half)
     return resp.natural.to_numpy(float), resp.angle, kinds, codes, resp.dropped, responses
 
 
