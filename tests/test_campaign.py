@@ -184,3 +184,51 @@ def test_report_lists_failed_runs_and_retry_failed_reruns_only_them(config, tmp_
                          jobs=2, retry_failed=True)
     s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev_retry)
     assert len(calls(log)) == n_before + 6 and s["n_used"] == 12
+
+
+def test_fake_liggghts_faults_then_sigkill_then_resume(tmp_path):
+    """The LIGGGHTS backend end to end with a fake binary that crashes, hangs and writes garbage
+    on given calls; the campaign is SIGKILLed part-way and resumed."""
+    state = tmp_path / "calls.txt"
+    wrapper = tmp_path / "bin" / "liggghts"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f'#!/bin/sh\nexec {sys.executable} {ROOT / "tests" / "fake_liggghts.py"} "$@"\n')
+    wrapper.chmod(0o755)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "STRAWCAL_LIGGGHTS": str(wrapper),
+           "FAKE_LIGGGHTS_STATE": str(state), "FAKE_LIGGGHTS_SLEEP": "0.5",
+           "FAKE_LIGGGHTS_PLAN": json.dumps({"2": "crash", "4": "hang", "6": "garbage"})}
+    argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--fidelity", "tiny", "--jobs", "1",
+            "--set", "fidelity.tiny.timeout_s=2", "--name", "f", "--quiet"]
+    p = subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    deadline = time.time() + 120
+    while len(calls(state)) < 8 and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    store = tmp_path / "runs/f/runs"
+    before = {f.parent.name: f.read_text() for f in store.glob("*/result.json")}
+    assert 6 <= len(before) < 12
+    statuses = sorted(json.loads(t)["status"] for t in before.values())
+    assert statuses.count("failed") == 2 and statuses.count("timeout") == 1
+
+    env["FAKE_LIGGGHTS_SLEEP"] = "0"
+    r = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    after = {f.parent.name: f.read_text() for f in store.glob("*/result.json")}
+    assert len(after) == 12
+    assert all(after[k] == v for k, v in before.items())  # nothing finished was lost or redone
+    ran = [line.split()[1] for line in calls(state)]
+    assert set(ran) == set(after)  # every run folder ran; only the killed one ran twice
+    assert len(ran) - len(set(ran)) <= 1
+    results = {k: json.loads(v) for k, v in after.items()}
+    reasons = {r["status"]: r["reason"] for r in results.values() if r["status"] != "ok"}
+    assert "Lost atoms" in reasons["failed"] or "without reaching" in reasons["failed"]
+    assert "timeout" in reasons["timeout"] and all("log:" in v for v in reasons.values())
+
+    rep = subprocess.run([sys.executable, "-m", "strawcal_cli.main", "report", "--name", "f"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert rep.returncode == 0, rep.stderr
+    md = (tmp_path / "runs/f/report/report.md").read_text()
+    failed_section = md.split("## Failed runs")[1]
+    assert failed_section.count("| pb |") == 3 and "timeout" in failed_section

@@ -97,6 +97,9 @@ class Particles:
 
     model: str = field(default="straw", metadata=_choice("straw", "spheres"))
     sphere_radius_mm: float = field(default=2.0, metadata=_num(0.1, 50, unit="mm"))
+    # "ribbon": a flattened straw is two chains side by side (width = chain pitch + a sphere
+    # diameter, about pi/2 of the tube's), a hollow one a single chain; "chain": both one chain
+    flattened_shape: str = field(default="ribbon", metadata=_choice("ribbon", "chain"))
     classes: tuple[SizeClass, ...] = ()
 
 

@@ -1,8 +1,10 @@
 """Straw particle models and apparatus geometry, written as LIGGGHTS input files.
 
-A straw is a straight chain of equal spheres (a multisphere body) of the class's mean
-length; Table 1's hollow/flattened shares are recorded but both shapes use the same chain
-(the paper's density is a bulk density, so a finer shape would not make the mass right).
+A hollow straw is a straight chain of equal spheres (a multisphere body) of its class's
+mean length. A flattened straw is a ribbon: two such chains side by side at the chain
+pitch, so it is about pi/2 times as wide as the tube it was (a squashed tube of diameter d
+is pi*d/2 wide) and as thick as one sphere. Each size class of Table 1 becomes a hollow and
+a flattened template sharing the class's mass by its hollow fraction.
 """
 
 from __future__ import annotations
@@ -24,28 +26,41 @@ class StrawTemplate:
     spacing_m: float
     mass_fraction: float
     length_m: float
+    rows: int = 1
 
     def sphere_lines(self) -> list[str]:
-        """Lines ``x y z r`` (m) of the chain along x, centred on the origin."""
-        half = (self.n_spheres - 1) / 2.0
-        return [f"{(i - half) * self.spacing_m:.9e} 0 0 {self.radius_m:.9e}"
-                for i in range(self.n_spheres)]
+        """Lines ``x y z r`` (m): ``rows`` chains along x, side by side in y, centred."""
+        per_row = self.n_spheres // self.rows
+        half, half_w = (per_row - 1) / 2.0, (self.rows - 1) / 2.0
+        return [f"{(i - half) * self.spacing_m:.9e} {(j - half_w) * self.spacing_m:.9e} 0 "
+                f"{self.radius_m:.9e}" for j in range(self.rows) for i in range(per_row)]
 
 
 def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
     """Templates of the size classes at a fidelity (lengths scaled by ``length_scale``).
 
-    The number of spheres is chosen so that the chain's tip-to-tip length matches the
-    scaled mean length: length = (n - 1) * spacing + 2 r (at least two spheres).
+    The number of spheres per chain is chosen so that the chain's tip-to-tip length matches
+    the scaled mean length: length = (n - 1) * spacing + 2 r (at least two spheres). A class
+    with hollow fraction h gives a hollow template (mass share h) and a flattened one
+    (1 - h); a share of zero gives no template. With ``flattened_shape = "chain"`` each class
+    is one chain template.
     """
     r = config.particles.sphere_radius_mm * 1e-3
     spacing = fidelity.sphere_spacing_ratio * 2.0 * r
+    flat_rows = 2 if config.particles.flattened_shape == "ribbon" else 1
     out = []
     for c in config.particles.classes:
         length = c.mean_length_mm * 1e-3 * fidelity.length_scale
         n = max(2, round((length - 2 * r) / spacing) + 1)  # LIGGGHTS needs >= 2 spheres
-        out.append(StrawTemplate(c.name, n, r, spacing, c.mass_percent / 100.0,
-                                 (n - 1) * spacing + 2 * r))
+        share = c.mass_percent / 100.0
+        if flat_rows == 1:  # "chain": one template per class
+            out.append(StrawTemplate(c.name, n, r, spacing, share, (n - 1) * spacing + 2 * r))
+            continue
+        for shape, rows, fraction in (("hollow", 1, c.hollow_fraction),
+                                      ("flat", flat_rows, 1.0 - c.hollow_fraction)):
+            if fraction > 0:
+                out.append(StrawTemplate(f"{c.name}_{shape}", n * rows, r, spacing,
+                                         share * fraction, (n - 1) * spacing + 2 * r, rows))
     return out
 
 
@@ -77,7 +92,7 @@ def write_inputs(run_dir: Path, templates: list[StrawTemplate], tube_text: str) 
     for t in templates:
         name = f"straw_{t.name}.multisphere"
         (run_dir / name).write_text(
-            f"# strawcal straw class {t.name}: {t.n_spheres} spheres r={t.radius_m:g} m, "
+            f"# strawcal straw class {t.name}: {t.n_spheres} spheres in {t.rows} row(s), r={t.radius_m:g} m, "
             f"spacing {t.spacing_m:g} m, length {t.length_m:g} m\n" + "\n".join(t.sphere_lines()) + "\n")
         names.append(name)
     (run_dir / "tube.stl").write_text(tube_text)
