@@ -133,6 +133,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                                                            strict=True)},
                             "seed": r["seed"], "status": r["status"],
                             "angle": r["angle_deg"] if ok else math.nan, "reason": r.get("reason", "")})
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_csv(out_dir / "history.csv", pd.DataFrame(history))  # kept up to date as it goes
         return res
 
     init = qmc.scale(qmc.LatinHypercube(k, seed=rng_seed).random(n_init), -1, 1)
