@@ -93,7 +93,7 @@ def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
                                   "--name", "s", "--quiet"])
     assert r.exit_code == 0, r.output
     rep = (tmp_path / "runs/s/report/report.md").read_text()
-    assert "Calibrated parameters" in rep and "fresh seeds give" in rep
+    assert "Calibrated parameter set" in rep and "fresh seeds give" in rep and "| calibrated |" in rep
     assert (tmp_path / "runs/s/report/report.html").is_file()
     v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
     assert abs(v["mean_angle_deg"] - 42.3) < 1.0

@@ -143,12 +143,34 @@ def _csv_rows(path: Path) -> list[dict]:
     return pd.read_csv(path).to_dict("records") if path.is_file() else []
 
 
+def _fidelity_line(config: Config, campaign_dir: Path) -> str:
+    """Which fidelities the campaign's stored runs used, with their scaled apparatus."""
+    counts: dict[str, int] = {}
+    for f in (campaign_dir / "runs").glob("*/result.json"):
+        try:
+            name = json.loads(f.read_text()).get("fidelity")
+        except (OSError, ValueError):
+            continue
+        counts[name] = counts.get(name, 0) + 1
+    parts = []
+    for name, n in sorted(counts.items()):
+        try:
+            fid = config.fidelity(name)
+        except StrawcalError:
+            parts.append(f"{n} at `{name}`")
+            continue
+        parts.append(f"{n} at `{name}` (cylinder {config.apparatus.cylinder_inner_diameter_mm * fid.cylinder_scale:g}"
+                     f" x {config.apparatus.cylinder_height_mm * fid.cylinder_scale:g} mm, straw lengths"
+                     f" x {fid.length_scale:g})")
+    return ("Stored simulations: " + ", ".join(parts) + ".\n") if parts else ""
+
+
 def write_report(config: Config, campaign_dir: Path) -> Path:
     """report/report.md and report/report.html from the stage folders present."""
     d = Path(campaign_dir)
     out = d / "report"
     out.mkdir(parents=True, exist_ok=True)
-    md = [f"# strawcal calibration report: {config.campaign.name}\n",
+    md = [f"# strawcal calibration report: {d.resolve().name}\n",
           f"Target angle of repose: **{config.campaign.target_angle_deg} deg**. Config: `{config.source}`.\n",
           f"Cohesion: {CONVERSION_TEXT}\n",
           "## Inputs\n",
@@ -156,7 +178,7 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                   for f in config.space.factors], ["code", "name", "low", "high", "default"]),
           f"\nStraw: density {config.straw.density_kg_m3} kg/m3, E {config.straw.youngs_modulus_pa:.3g} Pa; "
           f"cylinder {config.apparatus.cylinder_inner_diameter_mm} x {config.apparatus.cylinder_height_mm} mm "
-          f"lifted at {config.apparatus.lift_speed_m_s} m/s.\n"]
+          f"lifted at {config.apparatus.lift_speed_m_s} m/s.\n", _fidelity_line(config, d)]
     figures = []
     failed_runs = []
     for stage, title in (("pb", "Plackett-Burman screening"), ("steepest", "Steepest ascent"),
@@ -237,10 +259,14 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
             if not o.get("hits_target", True):
                 md.append(f"\n**Warning**: {o['message']}.\n")
         elif stage == "verify":
-            md.append(f"Calibrated parameters (optimum of `{Path(s['from']).name}`, model "
-                      f"{s['model']}):\n\n" + _table([{"parameter": k, "value": v}
-                                                      for k, v in s["parameters"].items()],
-                                                     ["parameter", "value"]) + "\n")
+            rows = [{"code": f.code, "parameter": f.name,
+                     "value": s["parameters"].get(f.name, f.default),
+                     "source": "calibrated" if f.name in s["parameters"] else
+                     "measured (config default)" if f.code in config.measured else "config default"}
+                    for f in config.space.factors]
+            md.append(f"Calibrated parameter set (optimum of `{Path(s['from']).name}`, model "
+                      f"{s['model']}; the factors not calibrated stay at their defaults):\n\n"
+                      + _table(rows, ["code", "parameter", "value", "source"]) + "\n")
             if "mean_angle_deg" in s:
                 md.append(f"At the calibrated parameters, {s['n_ok']} fresh seeds give **"
                           f"{s['mean_angle_deg']:.2f} +- {s['sd_angle_deg']:.2f} deg**, "
