@@ -1,12 +1,15 @@
 """Does the simulated angle rise with straw-straw rolling friction and surface energy?
 
-Runs real LIGGGHTS at one fidelity (default quick) over the Table 5 ranges of C and G, the
-other factors at their defaults, and prints a table. Usage:
+Runs real LIGGGHTS at one fidelity (default quick) over the Table 5 ranges of C (low,
+centre, high, at G = 0.01 so that cohesion does not mask friction) and G (low, centre,
+high), the other factors at their defaults, and prints a table and the means over seeds
+with their standard errors. Usage:
 
     python benchmarks/angle_trends.py [--fidelity quick] [--jobs 2] [--seeds 1]
 """
 
 import argparse
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -29,7 +32,7 @@ def main():
     for c in (C.low, C.center, C.high):
         points.append({"C": c, "G": 0.01})
         labels.append(("C", c))
-    for g in (G.low, 0.02, 0.04):
+    for g in (G.low, G.center, G.high):
         points.append({"C": C.default, "G": g})
         labels.append(("G", g))
     pts = [p for p in points for _ in range(a.seeds)]
@@ -48,8 +51,16 @@ def main():
     for (name, v), vals in _means([lab for lab in labels for _ in range(a.seeds)], res).items():
         img = [i for i, _ in vals if i is not None]
         prof = [p for _, p in vals if p is not None]
-        print(f"  {name} = {v:.3f}: image {sum(img) / len(img):.2f} deg, profile "
-              f"{sum(prof) / len(prof):.2f} deg (n = {len(vals)})")
+        print(f"  {name} = {v:.3f}: image {_mean_se(img)} deg, profile {_mean_se(prof)} deg "
+              f"(n = {len(vals)})")
+
+
+def _mean_se(xs):
+    if not xs:
+        return "-"
+    m = statistics.fmean(xs)
+    se = statistics.stdev(xs) / len(xs) ** 0.5 if len(xs) > 1 else float("nan")
+    return f"{m:.2f} +- {se:.2f}"
 
 
 def _means(labels, res):

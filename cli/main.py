@@ -658,7 +658,9 @@ def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, back
     v = summary["verification"]
     state = "verified" if summary["success"] else "NOT verified within tolerance"
     click.echo(f"{state} after {summary['simulations_used']} simulations: "
-               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}) at "
+               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "
+                  f"{100 * abs(v['mean_angle_deg'] - summary['target_angle_deg']) / summary['target_angle_deg']:.2f} % "
+                  "from the target) at "
                   + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
                + f"; noise sd {summary['noise']['gp_white_noise_sd_deg']:.2f} deg. Outputs in {s.out}/")
     if not summary["success"]:

@@ -11,7 +11,9 @@ The classical chain spends about 44 simulations. Here:
    where the GP is confident (P(|f - target| < tol) >= 0.5) the candidate is the one
    closest to the measured physical values of the config (``measured = true`` factors),
    else closest to the centre: that is the stated rule for an unidentifiable surface;
-4. if there is such a point, it is verified
+4. if there is such a point (or a point the GP knows better than a full verification set
+   could: latent sd below sigma_n / sqrt(8)), or when the budget left would otherwise not
+   hold one more batch and a verification set, it is verified
    with replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
    least the config's verification seeds, at most the budget left), run one batch at a time
    and stopped early once the mean is clearly off; a verified mean within tolerance stops
@@ -115,6 +117,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     measured = {f.code for f in space.factors if f.code in config.measured}
     ref, weights = reference_point(space, measured)
     rng_seed = seed
+    n_final = min(max_verify, max(config.campaign.verification_seeds, batch))
     history: list[dict[str, Any]] = []
     next_seed = [seed]
 
@@ -159,7 +162,9 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             d = np.sqrt((((fam.points - ref) ** 2) * weights).sum(axis=1))
             mu_f, sd_f = latent_predict(gp, fam.points)
             p_f = norm.cdf((target + tol - mu_f) / sd_f) - norm.cdf((target - tol - mu_f) / sd_f)
-            ok_f = p_f >= 0.5
+            # sure of a point: P(within tol) >= 0.5, or the GP already knows it better than a
+            # full verification set could (latent sd below the noise's standard error)
+            ok_f = (p_f >= 0.5) | (sd_f <= sigma_n / math.sqrt(max_verify))
             # the rule (closest to the measured values) among the points the GP is sure of;
             # with none, the closest point overall is where to explore next
             pick = int(np.argmin(np.where(ok_f, d, np.inf))) if ok_f.any() else int(np.argmin(d))
@@ -168,7 +173,10 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         else:
             cand, p_in, confident = None, 0.0, False
         left = budget - len(history)
-        if confident and left >= 1:
+        # the last simulations are kept for verifying the best candidate, sure or not, so a
+        # search always ends with a verified mean when the budget allows one
+        reserve = cand is not None and left < n_final + batch
+        if (confident or reserve) and left >= 1:
             n_v = max(config.campaign.verification_seeds, math.ceil((1.5 * sigma_n / tol) ** 2))
             n_v = min(n_v, max_verify, left)
             vseeds = [seed + 100_000 + len(history) + i for i in range(n_v)]
@@ -189,7 +197,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                            "n": int(angles.size), "mean_angle_deg": mean, "sd_angle_deg": sd,
                            "standard_error_deg": sd / math.sqrt(angles.size) if angles.size > 1 else None,
                            "predicted_angle_deg": float(mu_c[0]), "p_within_tolerance": p_in,
-                           "within_tolerance": abs(mean - target) <= tol}
+                           "within_tolerance": abs(mean - target) <= tol,
+                           "why": "GP confident" if confident else "budget reserve (GP not confident)"}
                 verified = attempt
                 if attempt["within_tolerance"]:
                     break
