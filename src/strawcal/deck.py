@@ -7,6 +7,7 @@ configuration can become a LIGGGHTS command (LIGGGHTS has a ``shell`` command).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -210,14 +211,27 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
     return ctx, templates
 
 
-def render_deck(ctx: dict[str, Any]) -> str:
-    """Render the repose deck; a missing variable is a bug reported with its name."""
-    env = jinja2.Environment(undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-                             autoescape=False)
+@functools.lru_cache(maxsize=1)
+def _template() -> jinja2.Template:
+    """The compiled deck template: once per process, and from Jinja's bytecode cache (keyed
+    by the template's checksum) across processes when the temporary directory allows one."""
+    try:
+        cache = jinja2.FileSystemBytecodeCache()
+    except OSError:  # pragma: no cover - no usable temporary directory
+        cache = None
+    env = jinja2.Environment(loader=jinja2.FunctionLoader(
+                                 lambda name: template_text() if name == TEMPLATE_NAME else None),
+                             bytecode_cache=cache, undefined=jinja2.StrictUndefined,
+                             keep_trailing_newline=True, autoescape=False)
     env.filters["num"] = _num
     env.filters["pairs"] = _pairs
+    return env.get_template(TEMPLATE_NAME)
+
+
+def render_deck(ctx: dict[str, Any]) -> str:
+    """Render the repose deck; a missing variable is a bug reported with its name."""
     try:
-        return env.from_string(template_text()).render(**ctx)
+        return _template().render(**ctx)
     except jinja2.UndefinedError as exc:  # pragma: no cover - template/context mismatch
         raise ConfigError(f"deck template {TEMPLATE_NAME} needs a value it was not given: {exc}") from None
 

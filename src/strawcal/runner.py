@@ -12,6 +12,7 @@ import functools
 import math
 import os
 import re
+import select
 import shutil
 import signal
 import subprocess
@@ -143,7 +144,7 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
         with _LIVE_LOCK:
             _LIVE.add(proc)
         try:
-            returncode = proc.wait(timeout=timeout_s)
+            returncode = _wait(proc, timeout_s)
         except subprocess.TimeoutExpired:
             timed_out = True
             _kill_group(proc)
@@ -178,6 +179,21 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     else:
         status, reason = "ok", ""
     return RunOutcome(status, reason, returncode, wall, log, phases, warnings)
+
+
+def _wait(proc: subprocess.Popen, timeout_s: float) -> int:
+    """Wait for the process, waking the moment it exits (a pidfd on Linux; Popen.wait's
+    polling, which sleeps up to 50 ms at a time, elsewhere)."""
+    try:
+        fd = os.pidfd_open(proc.pid)
+    except (AttributeError, OSError):
+        return proc.wait(timeout=timeout_s)
+    try:
+        if not select.select([fd], [], [], timeout_s)[0]:
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+    finally:
+        os.close(fd)
+    return proc.wait()
 
 
 def kill_all() -> int:

@@ -8,8 +8,10 @@ a result with its status and reason, never an exception.
 
 from __future__ import annotations
 
+import importlib
 import math
 import shutil
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,6 +134,8 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
                   "energy_density_straw_steel_j_m3": ctx["cohesion_energy_density_straw_steel"],
                   "similarity_scale": ctx["cohesion_similarity_scale"]},
     )
+    if render_views:  # load OpenCV while LIGGGHTS runs, not after it
+        threading.Thread(target=importlib.import_module, args=("strawcal.render",), daemon=True).start()
     try:
         outcome = run_liggghts(out, DECK_NAME, fid.timeout_s, executable)
     except BaseException:
