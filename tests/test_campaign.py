@@ -54,19 +54,25 @@ def test_lock_refuses_a_second_process(tmp_path):
         CampaignLock(tmp_path).__enter__()
 
 
+def sigkill_after_calls(argv, cwd, env, log, n, timeout_s=120):
+    """Start a campaign command in its own session and SIGKILL the whole group once ``log``
+    has ``n`` lines (calls of the backend)."""
+    p = subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    deadline = time.time() + timeout_s
+    while len(calls(log)) < n and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+
+
 def test_sigkill_midway_then_resume_loses_and_repeats_nothing(tmp_path):
     log = tmp_path / "calls.txt"
     env = {**os.environ, "STRAWCAL_TEST_CALLS": str(log), "STRAWCAL_TEST_SLEEP": "0.4",
            "PYTHONPATH": str(ROOT)}
     argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--backend",
             "python:tests.backends:counting", "--jobs", "1", "--name", "k", "--quiet"]
-    p = subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         start_new_session=True)
-    deadline = time.time() + 60
-    while len(calls(log)) < 5 and time.time() < deadline:
-        time.sleep(0.05)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait()
+    sigkill_after_calls(argv, tmp_path, env, log, 5)
     done_before = {json.loads(f.read_text())["run_id"] for f in (tmp_path / "runs/k/runs").glob("*/result.json")}
     assert 3 <= len(done_before) < 12
     n_calls_before = len(calls(log))
@@ -199,13 +205,7 @@ def test_fake_liggghts_faults_then_sigkill_then_resume(tmp_path):
            "FAKE_LIGGGHTS_PLAN": json.dumps({"2": "crash", "4": "hang", "6": "garbage"})}
     argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--fidelity", "tiny", "--jobs", "1",
             "--set", "fidelity.tiny.timeout_s=2", "--name", "f", "--quiet"]
-    p = subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         start_new_session=True)
-    deadline = time.time() + 120
-    while len(calls(state)) < 8 and time.time() < deadline:
-        time.sleep(0.05)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait()
+    sigkill_after_calls(argv, tmp_path, env, state, 8)
     store = tmp_path / "runs/f/runs"
     before = {f.parent.name: f.read_text() for f in store.glob("*/result.json")}
     assert 6 <= len(before) < 12
