@@ -217,7 +217,7 @@ def _template() -> jinja2.Template:
     by the template's checksum) across processes when the temporary directory allows one."""
     try:
         cache = jinja2.FileSystemBytecodeCache()
-    except OSError:  # pragma: no cover - no usable temporary directory
+    except (OSError, RuntimeError):  # pragma: no cover - no usable or no safe temporary directory
         cache = None
     env = jinja2.Environment(loader=jinja2.FunctionLoader(
                                  lambda name: template_text() if name == TEMPLATE_NAME else None),
