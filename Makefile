@@ -30,7 +30,8 @@ pso-bp: $(DIR)/pso-bp/summary.json
 verify: $(DIR)/verify/summary.json
 report: $(DIR)/report/report.md
 
-$(DIR)/pb/summary.json:
+# an edited CONFIG makes the chain run again (finished runs with unchanged inputs are reused)
+$(DIR)/pb/summary.json: $(CONFIG)
 	strawcal run-pb $(ARGS)
 
 $(DIR)/steepest/summary.json: $(DIR)/pb/summary.json
