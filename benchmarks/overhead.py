@@ -12,13 +12,14 @@ LIGGGHTS run itself (result.json's wall_time_s) and strawcal's own work.
 
 import argparse
 import json
-import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from strawcal.deck import copy_deck
 
 
 def run_tool(exe: str, fidelity: str, out: Path) -> tuple[float, float]:
@@ -31,10 +32,7 @@ def run_tool(exe: str, fidelity: str, out: Path) -> tuple[float, float]:
 
 def run_hand(deck_dir: Path, hand: Path) -> float:
     """Wall time of `liggghts -in` on a copy of the deck and inputs in ``deck_dir``."""
-    hand.mkdir()
-    for f in deck_dir.iterdir():
-        if f.suffix in (".repose", ".multisphere", ".stl"):
-            shutil.copy(f, hand / f.name)
+    copy_deck(deck_dir, hand)
     t = time.perf_counter()
     subprocess.run(["liggghts", "-in", "in.repose"], cwd=hand, check=True, capture_output=True)
     return time.perf_counter() - t

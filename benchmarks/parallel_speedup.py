@@ -11,7 +11,6 @@ python benchmarks/parallel_speedup.py [--runs 8] [--repeat 3]
 """
 
 import argparse
-import shutil
 import statistics
 import subprocess
 import tempfile
@@ -20,6 +19,7 @@ from pathlib import Path
 
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
+from strawcal.deck import copy_deck
 
 
 def cpu_times() -> list[int]:
@@ -56,14 +56,7 @@ def timed(cfg, root: Path, n: int, **kw) -> float:
 
 def by_hand(run_dirs: list[Path], root: Path, jobs: int) -> float:
     """Wall time of the decks run with `liggghts -in`, ``jobs`` processes at a time."""
-    dirs = []
-    for i, src in enumerate(run_dirs):
-        d = root / f"hand{jobs}_{i}"
-        d.mkdir(parents=True)
-        for f in src.iterdir():
-            if f.suffix in (".repose", ".multisphere", ".stl"):
-                shutil.copy(f, d / f.name)
-        dirs.append(d)
+    dirs = [copy_deck(src, root / f"hand{jobs}_{i}") for i, src in enumerate(run_dirs)]
     t = time.perf_counter()
     running: list[subprocess.Popen] = []
     for d in dirs:

@@ -6,7 +6,7 @@ import pytest
 from click.testing import CliRunner
 from strawcal_cli.main import main
 
-from strawcal.deck import RunSpec, deck_context, render_deck
+from strawcal.deck import RunSpec, copy_deck, deck_context, render_deck, write_deck
 from strawcal.runner import run_liggghts
 
 pytestmark = pytest.mark.liggghts
@@ -42,6 +42,17 @@ def test_same_inputs_give_the_same_deck_byte_for_byte(config):
     assert render_deck(deck_context(config, RunSpec({}, 4, "tiny"), "x")[0]) != a
     assert "soft_particles  yes" in a and "hard_particles  yes" in a and "cohesion sjkr" in a
     assert "orientation random" in a and "shell" not in a
+
+
+def test_copy_deck_takes_the_deck_and_its_inputs_only(config, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    write_deck(run, config, RunSpec({}, 3, "tiny"), "x")
+    (run / "final.dump").write_text("output\n")
+    copied = sorted(p.name for p in copy_deck(run, tmp_path / "hand").iterdir())
+    assert copied == sorted(p.name for p in run.iterdir() if p.name != "final.dump")
+    assert "in.repose" in copied and "tube.stl" in copied
+    assert any(n.startswith("straw_") and n.endswith(".multisphere") for n in copied)
 
 
 def test_a_deck_liggghts_rejects_is_a_failed_run(liggghts, tmp_path):

@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import re
+import shutil
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -263,3 +264,13 @@ def write_deck(run_dir: Path, config: Config, spec: RunSpec, run_id: str) -> dic
                  tube_stl(ctx["cylinder_radius"], ctx["cylinder_height"], 0.0005))
     (run_dir / DECK_NAME).write_text(deck)
     return ctx
+
+
+def copy_deck(run_dir: Path, dest: Path) -> Path:
+    """Copy a run's deck and the inputs it reads (no outputs) into a new folder ``dest``, where
+    ``liggghts -in in.repose`` reruns it by hand; return ``dest``."""
+    dest.mkdir(parents=True)
+    for f in [run_dir / DECK_NAME, *run_dir.glob("straw_*.multisphere"), run_dir / "tube.stl"]:
+        if f.exists():
+            shutil.copy(f, dest / f.name)
+    return dest

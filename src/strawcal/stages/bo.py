@@ -226,8 +226,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         simulate(np.array(chosen), "explore", iteration)
 
     h = pd.DataFrame(history)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_csv(out_dir / "history.csv", h)
+    # history.csv is already current: simulate() rewrites it after every batch
     ok = h["angle"].notna().to_numpy()
     X = h.loc[ok, [f"{c}_coded" for c in space.codes]].to_numpy(float)
     y = h.loc[ok, "angle"].to_numpy(float)
