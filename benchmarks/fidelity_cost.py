@@ -4,6 +4,7 @@ Runs the same parameters with N seeds and prints the wall time, sphere count, an
 mean and sd over seeds of the image and profile angles. Usage:
 
     python benchmarks/fidelity_cost.py --fidelity quick --seeds 5 [--jobs 2] [--set G=0.01]
+        [--override fidelity.quick.fill_height_ratio=3.0]
 """
 
 import argparse
@@ -21,15 +22,18 @@ def main():
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="CODE=VALUE")
+    ap.add_argument("--override", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config value, e.g. fidelity.quick.fill_height_ratio=3.0")
     ap.add_argument("--out", default="runs/bench_fidelity")
     a = ap.parse_args()
-    cfg = load_config()
+    cfg = load_config(overrides={k: parse_value(v) for k, v in (o.split("=", 1) for o in a.overrides)})
     params = {k: parse_value(v) for k, v in (s.split("=", 1) for s in a.sets)}
     ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
     t0 = time.perf_counter()
     res = ev.evaluate([params] * a.seeds, list(range(1, a.seeds + 1)), a.fidelity)
     wall = time.perf_counter() - t0
-    print(f"fidelity {a.fidelity}, parameters {params or 'defaults'}, {a.seeds} seeds, "
+    print(f"fidelity {a.fidelity}, parameters {params or 'defaults'}, overrides {a.overrides or 'none'}, "
+          f"{a.seeds} seeds, "
           f"{a.jobs} jobs, {wall:.0f} s wall for the batch")
     print(f"{'seed':>5} {'status':>9} {'spheres':>8} {'wall s':>7} {'image deg':>10} {'profile deg':>12}")
     img, prof, walls = [], [], []

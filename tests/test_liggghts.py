@@ -44,6 +44,20 @@ def test_same_inputs_give_the_same_deck_byte_for_byte(config):
     assert "orientation random" in a and "shell" not in a
 
 
+def test_fill_to_the_brim_inserts_above_the_cylinder_and_strikes_off_at_its_top(config):
+    from strawcal.config import load_config
+
+    spec = RunSpec({}, 3, "quick")
+    base, _ = deck_context(config, spec, "x")
+    brim, _ = deck_context(load_config(overrides={"fidelity.quick.fill_height_ratio": 3.0}), spec, "x")
+    h, r = base["cylinder_height"], base["radius"]
+    assert base["fill_z_high"] == pytest.approx(h - 1.05 * r)
+    assert brim["fill_z_high"] == pytest.approx(3.0 * h - 1.05 * r)
+    assert brim["z_max"] > brim["fill_z_high"] + r  # the insertion region is inside the box
+    assert brim["strike_z"] == base["strike_z"] == pytest.approx(h)
+    assert brim["fill_radius"] < brim["cylinder_radius"]  # straws above the tube fall into it
+
+
 def test_copy_deck_takes_the_deck_and_its_inputs_only(config, tmp_path):
     run = tmp_path / "run"
     run.mkdir()

@@ -163,6 +163,10 @@ class Fidelity:
     # cylinder shrunk by s keeps full-size behaviour when the cohesion is scaled by s too.
     # A negative value means "use cylinder_scale"; 1.0 switches the scaling off.
     cohesion_scale: float = field(default=-1.0, metadata=_num(-1.0, 1.0, unit=""))
+    # Height of the insertion region over the cylinder height. Straws packed loosely at
+    # fill_volume_fraction settle to about 40 % of the region's height, so a region about
+    # 2.5 times the cylinder's fills it to the brim (the paper's test) before the strike-off.
+    fill_height_ratio: float = field(default=1.0, metadata=_num(1.0, 5.0, unit="x cylinder height"))
 
     @property
     def effective_cohesion_scale(self) -> float:
