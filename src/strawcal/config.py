@@ -164,8 +164,8 @@ class Fidelity:
     # A negative value means "use cylinder_scale"; 1.0 switches the scaling off.
     cohesion_scale: float = field(default=-1.0, metadata=_num(-1.0, 1.0, unit=""))
     # Height of the insertion region over the cylinder height. Straws packed loosely at
-    # fill_volume_fraction settle to about 40 % of the region's height, so a region about
-    # 2.5 times the cylinder's fills it to the brim (the paper's test) before the strike-off.
+    # fill_volume_fraction settle to about 40 % of the region's height; a region 3 times the
+    # cylinder's fills it to 95 % at quick (measured), closer to the paper's full cylinder.
     fill_height_ratio: float = field(default=1.0, metadata=_num(1.0, 5.0, unit="x cylinder height"))
 
     @property
