@@ -352,7 +352,7 @@ def campaign(config_path, sets, fidelity, name, jobs, executor, scheduler, backe
         click.echo(f"campaign {s.campaign_dir} at fidelity {fidelity} "
                    f"({s.evaluator.executor_kind} executor, backend {backend}, method {method})", err=True)
         if method == "bo":
-            bo = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator)
+            bo = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
             out = {"report": str(write_report(s.cfg, s.campaign_dir)), "verify": None}
             click.echo(f"bo: {'verified' if bo['success'] else 'not verified'} after "
                        f"{bo['simulations_used']} simulations", err=True)
@@ -641,9 +641,12 @@ def materials_export(name, fmt, set_id, out_file, db):
 @click.option("--budget", type=int, default=None, help="Most simulations, verification included (default: config).")
 @click.option("--tolerance-percent", type=float, default=None, help="Stop when a verified mean is this close (default: config, 1 %).")
 @click.option("--target", type=float, default=None, help="Target angle (default: config).")
+@click.option("--max-verify", type=click.IntRange(1, 1000), default=None,
+              help="Most fresh seeds in one verification set (default: config, 8).")
 @handle_errors
 def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-              quiet, responses, coded, out_dir, method, factors, budget, tolerance_percent, target):
+              quiet, responses, coded, out_dir, method, factors, budget, tolerance_percent, target,
+              max_verify):
     """Calibrate to the target angle with few simulations (Bayesian optimisation)."""
     from strawcal.stages.chain import run_bo_stage
     from strawcal.stages.doe import parse_factors
@@ -654,7 +657,8 @@ def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, back
                   retry_failed, quiet, None, out_dir, "bo") as s:
         summary = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator, out=s.out,
                                factors=parse_factors(factors), budget=budget,
-                               tolerance_percent=tolerance_percent, target=target)
+                               tolerance_percent=tolerance_percent, target=target,
+                               max_verify=max_verify, log=lambda m: click.echo(m, err=True))
     v = summary["verification"]
     state = "verified" if summary["success"] else "NOT verified within tolerance"
     click.echo(f"{state} after {summary['simulations_used']} simulations: "
@@ -662,6 +666,8 @@ def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, back
                   f"{100 * abs(v['mean_angle_deg'] - summary['target_angle_deg']) / summary['target_angle_deg']:.2f} % "
                   "from the target) at "
                   + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
+               + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg"
+                  if v and v.get("ci95_deg") else "")
                + f"; noise sd {summary['noise']['gp_white_noise_sd_deg']:.2f} deg. Outputs in {s.out}/")
     if not summary["success"]:
         sys.exit(3)

@@ -40,3 +40,10 @@ def flaky_then_counting(parameters, seed):
     if os.environ.get("STRAWCAL_TEST_FLAKY") == "1" and parameters["restitution_straw_straw"] > 0.3:
         raise RuntimeError("simulated crash")
     return counting(parameters, seed)
+
+
+def noisy_g_trend(parameters, seed):
+    """Like real LIGGGHTS at quick: 15 deg over the G range, seed noise of sd 5 deg."""
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 5.0))

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 from strawcal_cli.main import main
@@ -159,6 +160,33 @@ def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
     from strawcal.standin import noiseless
     full = {**config.space.defaults(), **v["parameters"]}
     assert abs(noiseless(full) - 42.3) < 0.6  # the verified point really is near the target
+
+
+def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tmp_path):
+    """At 5 deg of seed noise a 1 % verification needs ~230 seeds: the search says so, keeps the
+    end of the budget for the largest allowed set, and reports its confidence interval."""
+    from strawcal.stages.bo import run_bo
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:noisy_g_trend", jobs=2)
+    said = []
+    s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "G"], budget=26, max_verify=10,
+               log=said.append)
+    design = s["verification_design"]
+    assert design["seeds_needed"] > 50 and design["max_verify"] == 10
+    assert design["resolvable_deg"] == pytest.approx(1.5 * design["noise_sd_deg"] / 10**0.5)
+    assert 2.5 < design["noise_sd_deg"] < 8.0
+    assert any("needs about" in m and "bo_max_verify" in m for m in said)
+    v = s["verification"]
+    assert v is not None and 5 <= v["n"] <= 10 and s["simulations_used"] == 26
+    h = pd.read_csv(tmp_path / "c" / "bo" / "history.csv")
+    assert h["seed"].is_unique  # every verification seed is fresh
+    lo, hi = v["ci95_deg"]
+    assert lo < v["mean_angle_deg"] < hi and v["target_in_ci95"] == (lo <= 42.3 <= hi)
+    assert v["relative_error_percent"] == pytest.approx(100 * abs(v["mean_angle_deg"] - 42.3) / 42.3)
+    # the true surface is G = 0.0587 for every C: the verified G must be near it
+    g = v["parameters"]["jkr_surface_energy"]
+    assert abs(35.0 + 150.0 * (g - 0.01) - 42.3) < 4.0
+    assert len(s["attempts"]) >= 1 and s["attempts"][-1] == v
 
 
 def test_bo_reports_an_unreachable_target(config, tmp_path):

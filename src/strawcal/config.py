@@ -121,6 +121,8 @@ class Campaign:
     bo_factors: str = field(default="C,E,G", metadata={"kind": "codes"})
     bo_budget: int = field(default=40, metadata=_num(5, 10000, integer=True))
     bo_tolerance_percent: float = field(default=1.0, metadata=_num(0, 50, lo_open=True, unit="%"))
+    # most fresh seeds in one verification set; a set of n resolves about 1.5 sd / sqrt(n)
+    bo_max_verify: int = field(default=8, metadata=_num(1, 1000, integer=True))
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,11 @@ The classical chain spends about 44 simulations. Here:
    could: latent sd below sigma_n / sqrt(8)), or when the budget left would otherwise not
    hold one more batch and a verification set, it is verified
    with replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
-   least the config's verification seeds, at most the budget left), run one batch at a time
-   and stopped early once the mean is clearly off; a verified mean within tolerance stops
-   the search;
+   least the config's verification seeds, at most ``campaign.bo_max_verify`` and the budget
+   left; the end of the budget is kept for one such set), run one batch at a time and
+   stopped early once the mean is clearly off; a verified mean within tolerance stops the
+   search. When the noise makes the tolerance unresolvable by the largest set, the search
+   says so and what that set resolves, and every verification reports its 95 % interval;
 5. otherwise a batch (as many points as workers) is run: the surface point closest to the
    measured values (to firm it up), then points
    chosen by the straddle heuristic 1.96 sigma - |mu - target| (Bryan et al. 2005,
@@ -37,6 +39,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from scipy.stats import norm, qmc
+from scipy.stats import t as t_dist
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -79,6 +82,14 @@ def latent_predict(gp: GaussianProcessRegressor, x: np.ndarray) -> tuple[np.ndar
     return mu, np.sqrt(var)
 
 
+def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1) -> dict[str, Any]:
+    """How many fresh seeds a verification needs for a standard error of tol / 1.5, and what
+    the largest allowed set (``max_verify``) can resolve at this noise."""
+    need = max(min_seeds, math.ceil((1.5 * sigma_n / tol) ** 2))
+    return {"noise_sd_deg": sigma_n, "tolerance_deg": tol, "seeds_needed": int(need),
+            "max_verify": int(max_verify), "resolvable_deg": 1.5 * sigma_n / math.sqrt(max_verify)}
+
+
 def pooled_replicate_sd(x: np.ndarray, y: np.ndarray) -> tuple[float | None, int]:
     ss, df = pure_error(x, y)
     return (math.sqrt(ss / df) if df > 0 else None), df
@@ -100,8 +111,8 @@ def reference_point(space: ParameterSpace, measured: set[str]) -> tuple[np.ndarr
 def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list[str],
            space: ParameterSpace | None = None, target: float | None = None,
            tolerance_percent: float = 1.0, budget: int = 40, batch: int | None = None,
-           seed: int | None = None, max_verify: int = 8,
-           n_init: int | None = None) -> dict[str, Any]:
+           seed: int | None = None, max_verify: int | None = None,
+           n_init: int | None = None, log=lambda msg: None) -> dict[str, Any]:
     """Calibrate ``factors`` to the target with GP-BO; see the module docstring."""
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg if target is None else float(target)
@@ -117,7 +128,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     measured = {f.code for f in space.factors if f.code in config.measured}
     ref, weights = reference_point(space, measured)
     rng_seed = seed
-    n_final = min(max_verify, max(config.campaign.verification_seeds, batch))
+    max_verify = config.campaign.bo_max_verify if max_verify is None else int(max_verify)
+    design: dict[str, Any] = {}
     history: list[dict[str, Any]] = []
     next_seed = [seed]
 
@@ -143,6 +155,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     init = qmc.scale(qmc.LatinHypercube(k, seed=rng_seed).random(n_init), -1, 1)
     simulate(np.vstack([init, init[:1]]), "initial", 0)
     verified: dict[str, Any] | None = None
+    attempts: list[dict[str, Any]] = []
+    warned = False  # the noise makes the tolerance unresolvable (said once)
     iteration = 0
     gp = None
     while len(history) < budget:
@@ -156,6 +170,14 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                                 f"{out_dir / 'history.csv'}")
         gp = fit_noisy_gp(X, y, seed)
         sigma_n = noise_sd(gp)
+        design = verification_design(sigma_n, tol, max_verify, config.campaign.verification_seeds)
+        if design["seeds_needed"] > max_verify and not warned:
+            warned = True
+            log(f"  noise sd {sigma_n:.2f} deg: a verified mean within +-{tol:.2f} deg needs about "
+                f"{design['seeds_needed']} seeds, but a verification set holds at most {max_verify} "
+                f"(campaign.bo_max_verify), which resolves about +-{design['resolvable_deg']:.2f} deg")
+        # the verification the last simulations are kept for: the noise's need, within limits
+        n_final = min(max_verify, max(config.campaign.verification_seeds, batch, design["seeds_needed"]))
         fam = target_family(lambda z, g=gp: latent_predict(g, z)[0], k, target, bound=1.0,
                             tol=tol / 10, n_samples=1024, seed=seed + iteration)
         if fam.reachable and len(fam.points):
@@ -177,8 +199,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         # search always ends with a verified mean when the budget allows one
         reserve = cand is not None and left < n_final + batch
         if (confident or reserve) and left >= 1:
-            n_v = max(config.campaign.verification_seeds, math.ceil((1.5 * sigma_n / tol) ** 2))
-            n_v = min(n_v, max_verify, left)
+            n_v = min(max(config.campaign.verification_seeds, design["seeds_needed"]), max_verify, left)
             vseeds = [seed + 100_000 + len(history) + i for i in range(n_v)]
             # in chunks of one batch: stop early once the mean is clearly off the target
             res = []
@@ -192,14 +213,23 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             if angles.size:
                 mean = float(angles.mean())
                 sd = float(angles.std(ddof=1)) if angles.size > 1 else 0.0
+                se = sd / math.sqrt(angles.size) if angles.size > 1 else None
+                half = float(t_dist.ppf(0.975, angles.size - 1) * se) if se is not None else None
                 attempt = {"iteration": iteration, "coded": cand.tolist(),
                            "parameters": {f.name: float(v) for f, v in zip(space.factors, space.to_natural(cand[None, :])[0], strict=True)},
                            "n": int(angles.size), "mean_angle_deg": mean, "sd_angle_deg": sd,
-                           "standard_error_deg": sd / math.sqrt(angles.size) if angles.size > 1 else None,
+                           "standard_error_deg": se,
+                           "ci95_deg": [mean - half, mean + half] if half is not None else None,
+                           "target_in_ci95": bool(half is not None and abs(mean - target) <= half),
+                           "relative_error_percent": 100 * abs(mean - target) / target,
                            "predicted_angle_deg": float(mu_c[0]), "p_within_tolerance": p_in,
                            "within_tolerance": abs(mean - target) <= tol,
                            "why": "GP confident" if confident else "budget reserve (GP not confident)"}
                 verified = attempt
+                attempts.append(attempt)
+                log(f"  verification {iteration}: {mean:.2f} +- {sd:.2f} deg over {angles.size} seeds "
+                    f"({attempt['relative_error_percent']:.2f} % from {target:g}; "
+                    + ("within" if attempt["within_tolerance"] else "not within") + " tolerance)")
                 if attempt["within_tolerance"]:
                     break
             continue
@@ -256,6 +286,9 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         "parameters": verified["parameters"] if verified else None,
         "noise": {"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
                   "replicate_df": rep_df},
+        "verification_design": verification_design(noise_sd(gp), tol, max_verify,
+                                                   config.campaign.verification_seeds),
+        "attempts": attempts,
         "identifiability": ident,
         "ranges": {f.code: [f.low, f.high] for f in space.factors},
     }

@@ -62,7 +62,8 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
 
 def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, out: Path | None = None,
                  factors: list[str] | None = None, budget: int | None = None,
-                 tolerance_percent: float | None = None, target: float | None = None) -> dict[str, Any]:
+                 tolerance_percent: float | None = None, target: float | None = None,
+                 max_verify: int | None = None, log=lambda msg: None) -> dict[str, Any]:
     """BO on the named factors, else on the PB stage's significant ones (with its ranges),
     else on the config's ``bo_factors``."""
     from .bo import run_bo
@@ -77,7 +78,8 @@ def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, ou
     factors = factors or config.campaign.bo_factors.split(",")
     return run_bo(config, out or d / "bo", evaluator, factors=factors, space=space, target=target,
                   budget=budget or config.campaign.bo_budget,
-                  tolerance_percent=tolerance_percent or config.campaign.bo_tolerance_percent)
+                  tolerance_percent=tolerance_percent or config.campaign.bo_tolerance_percent,
+                  max_verify=max_verify, log=log)
 
 
 def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
@@ -237,8 +239,17 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
             if v:
                 md.append(_table([{"parameter": k, "value": x} for k, x in v["parameters"].items()],
                                  ["parameter", "value"]))
+                ci = v.get("ci95_deg")
                 md.append(f"\nVerified {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {v['n']} "
-                          f"seeds (GP predicted {v['predicted_angle_deg']:.2f}).\n")
+                          f"seeds (GP predicted {v['predicted_angle_deg']:.2f})"
+                          + (f"; 95 % interval of the mean {ci[0]:.2f}-{ci[1]:.2f} deg, which "
+                             + ("contains" if v["target_in_ci95"] else "does not contain")
+                             + f" the target {s['target_angle_deg']:g}" if ci else "") + ".\n")
+            d = s.get("verification_design")
+            if d and d["seeds_needed"] > d["max_verify"]:
+                md.append(f"\n**Warning**: at a noise sd of {d['noise_sd_deg']:.2f} deg a verified mean within "
+                          f"+-{d['tolerance_deg']:.2f} deg needs about {d['seeds_needed']} seeds; a set of "
+                          f"{d['max_verify']} (campaign.bo_max_verify) resolves about +-{d['resolvable_deg']:.2f} deg.\n")
             ident = s["identifiability"]
             if ident.get("ranges"):
                 md.append("\nParameter sets predicted to hit the target (" + ident["rule"] + "): "
