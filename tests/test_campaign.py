@@ -187,6 +187,8 @@ def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tm
     g = v["parameters"]["jkr_surface_energy"]
     assert abs(35.0 + 150.0 * (g - 0.01) - 42.3) < 4.0
     assert len(s["attempts"]) >= 1 and s["attempts"][-1] == v
+    span = s["identifiability"]["span_percent"]  # G is pinned, C (no effect) is free
+    assert span["jkr_surface_energy"] < 30 and span["rolling_friction_straw_straw"] > 80
 
 
 def test_bo_reports_an_unreachable_target(config, tmp_path):

@@ -270,13 +270,18 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         nat = space.to_natural(fam.points)
         fam_df = pd.DataFrame(nat, columns=space.names)
         write_csv(out_dir / "target_surface.csv", fam_df)
+        # how much of each factor's range the surface spans: a pinned factor is identified,
+        # one that spans its whole range is not (the target does not depend on it here)
+        span = {f.name: float(100 * (fam_df[f.name].max() - fam_df[f.name].min()) / (2 * f.half_range))
+                for f in space.factors}
         ident.update(n_samples=int(len(nat)),
                      ranges={n: [float(fam_df[n].min()), float(fam_df[n].max())] for n in space.names},
+                     span_percent=span,
                      correlations=fam_df.corr().round(3).to_dict() if len(nat) > 2 else {},
                      rule="closest to the measured values of "
                           + (", ".join(sorted(measured)) if measured else "none (so: closest to the centre)"))
         _pairs_plot(fam_df, out_dir / "target_surface.png", target)
-    _history_plot(h, target, tol, out_dir / "history.png")
+    _history_plot(h, target, tol, out_dir / "history.png", attempts)
     success = bool(verified and verified["within_tolerance"])
     summary = {
         "stage": "bo", "factors": space.codes, "target_angle_deg": target, "tolerance_deg": tol,
@@ -299,12 +304,19 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     return summary
 
 
-def _history_plot(h: pd.DataFrame, target: float, tol: float, path: Path) -> None:
+def _history_plot(h: pd.DataFrame, target: float, tol: float, path: Path,
+                  attempts: list[dict[str, Any]] = ()) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     for kind, marker in (("initial", "o"), ("explore", "s"), ("verify", "*")):
         d = h[h["kind"] == kind]
         ax.scatter(d["simulation"], d["angle"], marker=marker, label=kind, s=30 if kind != "verify" else 70)
     ax.axhspan(target - tol, target + tol, color="g", alpha=0.2, label="target +- tolerance")
+    for i, a in enumerate(attempts):  # each verification's mean and 95 % interval, over its runs
+        d = h[(h["kind"] == "verify") & (h["iteration"] == a["iteration"])]
+        x0, x1 = float(d["simulation"].min()), float(d["simulation"].max())
+        ax.hlines(a["mean_angle_deg"], x0, x1, colors="k", label="verified mean, 95 % CI" if i == 0 else None)
+        if a.get("ci95_deg"):
+            ax.fill_between([x0, x1], *a["ci95_deg"], color="k", alpha=0.12)
     ax.set_xlabel("simulation")
     ax.set_ylabel("angle (deg)")
     ax.set_title("Bayesian optimisation history")

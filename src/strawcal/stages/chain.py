@@ -235,7 +235,9 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
             md.append(f"{s['simulations_used']} simulations (budget {s['budget']}), "
                       f"{'verified' if s['success'] else 'NOT verified'} within {s['tolerance_deg']:.3f} deg. "
                       f"Noise: GP {s['noise']['gp_white_noise_sd_deg']:.3f} deg, replicates "
-                      f"{s['noise']['replicate_pooled_sd_deg']} deg.\n\n")
+                      + (f"{rep:.3f} deg over {s['noise']['replicate_df']} df"
+                         if (rep := s['noise']['replicate_pooled_sd_deg']) is not None else "none")
+                      + ".\n\n")
             if v:
                 md.append(_table([{"parameter": k, "value": x} for k, x in v["parameters"].items()],
                                  ["parameter", "value"]))
@@ -252,8 +254,14 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                           f"{d['max_verify']} (campaign.bo_max_verify) resolves about +-{d['resolvable_deg']:.2f} deg.\n")
             ident = s["identifiability"]
             if ident.get("ranges"):
+                span = ident.get("span_percent", {})
                 md.append("\nParameter sets predicted to hit the target (" + ident["rule"] + "): "
-                          + ", ".join(f"{k} {a:.4g}-{b:.4g}" for k, (a, b) in ident["ranges"].items()) + ".\n")
+                          + ", ".join(f"{k} {a:.4g}-{b:.4g}" + (f" ({span[k]:.1f} % of its range)" if k in span else "")
+                                      for k, (a, b) in ident["ranges"].items()) + ".\n")
+                free = [k for k, v in span.items() if v > 80]
+                if free:
+                    md.append(f"\nNot identifiable at this noise (the target set spans most of their range): "
+                              f"{', '.join(free)}; their values come from the rule above.\n")
         elif stage == "pso-bp":
             md.append("Cross-validated on the CCD runs (the smaller LOO RMSE is recommended):\n\n")
             md.append(_table([{"model": k, **v} for k, v in s["cross_validation"].items()],
