@@ -2,16 +2,18 @@
 # files, so `make -k campaign` resumes where it stopped (finished runs are reused).
 #   make run                       # the quick campaign of the default wheat-straw config
 #   make campaign CONFIG=my.toml CAMPAIGN=mine FIDELITY=quick JOBS=2
+#   make bo CAMPAIGN=mine BO_ARGS="--budget 70 --max-verify 30"   # Bayesian optimisation
 PYTHON   ?= python3
 CONFIG   ?=
 CAMPAIGN ?= wheat_straw
 FIDELITY ?= quick
 JOBS     ?=
 EXTRA    ?=
+BO_ARGS  ?=
 DIR      := runs/$(CAMPAIGN)
 ARGS     := $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN) --fidelity $(FIDELITY) $(if $(JOBS),--jobs $(JOBS)) $(EXTRA)
 
-.PHONY: setup test run campaign pb steepest ccd pso-bp verify report clean-campaign
+.PHONY: setup test run campaign pb steepest ccd pso-bp verify report bo clean-campaign
 
 setup:
 	bash .ci/setup
@@ -48,6 +50,14 @@ $(DIR)/verify/summary.json: $(DIR)/pso-bp/summary.json
 
 $(DIR)/report/report.md: $(DIR)/verify/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
+
+# BO on PB's significant factors when the campaign has a PB stage, else on the config's
+# bo_factors; a search that ends unverified exits with status 3 (its summary is kept)
+bo: $(DIR)/bo/summary.json
+	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
+
+$(DIR)/bo/summary.json: $(CONFIG)
+	strawcal calibrate --method bo $(ARGS) $(BO_ARGS)
 
 clean-campaign:
 	rm -rf $(DIR)
