@@ -12,9 +12,9 @@ The classical chain spends about 44 simulations. Here:
    closest to the measured physical values of the config (``measured = true`` factors),
    else closest to the centre: that is the stated rule for an unidentifiable surface;
 4. if there is such a point (or a point the GP knows better than a full verification set
-   could: latent sd below sigma_n / sqrt(8)), or when the budget left would otherwise not
-   hold one more batch and a verification set, it is verified
-   with replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
+   could: latent sd below sigma_n / sqrt(max_verify)), or when the budget left would
+   otherwise not hold one more batch and a verification set, it is verified with
+   replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
    least the config's verification seeds, at most ``campaign.bo_max_verify`` and the budget
    left; the end of the budget is kept for one such set), run one batch at a time and
    stopped early once the mean is clearly off; a verified mean within tolerance stops the
@@ -129,7 +129,6 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     ref, weights = reference_point(space, measured)
     rng_seed = seed
     max_verify = config.campaign.bo_max_verify if max_verify is None else int(max_verify)
-    design: dict[str, Any] = {}
     history: list[dict[str, Any]] = []
     next_seed = [seed]
 
