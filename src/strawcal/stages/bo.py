@@ -174,7 +174,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             warned = True
             log(f"  noise sd {sigma_n:.2f} deg: a verified mean within +-{tol:.2f} deg needs about "
                 f"{design['seeds_needed']} seeds, but a verification set holds at most {max_verify} "
-                f"(campaign.bo_max_verify), which resolves about +-{design['resolvable_deg']:.2f} deg")
+                f"(campaign.bo_max_verify, --max-verify), which resolves about +-{design['resolvable_deg']:.2f} deg")
         # the verification the last simulations are kept for: the noise's need, within limits
         n_final = min(max_verify, max(config.campaign.verification_seeds, batch, design["seeds_needed"]))
         fam = target_family(lambda z, g=gp: latent_predict(g, z)[0], k, target, bound=1.0,

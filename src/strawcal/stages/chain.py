@@ -251,14 +251,14 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
             if d and d["seeds_needed"] > d["max_verify"]:
                 md.append(f"\n**Warning**: at a noise sd of {d['noise_sd_deg']:.2f} deg a verified mean within "
                           f"+-{d['tolerance_deg']:.2f} deg needs about {d['seeds_needed']} seeds; a set of "
-                          f"{d['max_verify']} (campaign.bo_max_verify) resolves about +-{d['resolvable_deg']:.2f} deg.\n")
+                          f"{d['max_verify']} (campaign.bo_max_verify, --max-verify) resolves about +-{d['resolvable_deg']:.2f} deg.\n")
             ident = s["identifiability"]
             if ident.get("ranges"):
                 span = ident.get("span_percent", {})
                 md.append("\nParameter sets predicted to hit the target (" + ident["rule"] + "): "
                           + ", ".join(f"{k} {a:.4g}-{b:.4g}" + (f" ({span[k]:.1f} % of its range)" if k in span else "")
                                       for k, (a, b) in ident["ranges"].items()) + ".\n")
-                free = [k for k, v in span.items() if v > 80]
+                free = [k for k, pct in span.items() if pct > 80]
                 if free:
                     md.append(f"\nNot identifiable at this noise (the target set spans most of their range): "
                               f"{', '.join(free)}; their values come from the rule above.\n")
