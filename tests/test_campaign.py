@@ -270,10 +270,10 @@ def test_make_bo_calibrates_then_reports_and_a_second_make_reruns_nothing(tmp_pa
            "EXTRA=--backend python:strawcal.standin:paper_response --quiet"]
     first = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout + first.stderr
-    assert "verified after" in first.stdout
+    assert "strawcal calibrate" in first.stdout and "verified after" in first.stdout
     summary = json.loads((tmp_path / "runs" / "mk" / "bo" / "summary.json").read_text())
     assert summary["success"] and (tmp_path / "runs" / "mk" / "report" / "report.md").is_file()
     n_runs = len(list((tmp_path / "runs" / "mk" / "runs").iterdir()))
     second = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert second.returncode == 0 and "calibrate" not in second.stdout
+    assert second.returncode == 0 and "strawcal calibrate" not in second.stdout
     assert len(list((tmp_path / "runs" / "mk" / "runs").iterdir())) == n_runs

@@ -166,8 +166,9 @@ class Fidelity:
     # A negative value means "use cylinder_scale"; 1.0 switches the scaling off.
     cohesion_scale: float = field(default=-1.0, metadata=_num(-1.0, 1.0, unit=""))
     # Height of the insertion region over the cylinder height. Straws packed loosely at
-    # fill_volume_fraction settle to about 40 % of the region's height; a region 3 times the
-    # cylinder's fills it to 95 % at quick (measured), closer to the paper's full cylinder.
+    # fill_volume_fraction settle to about 40 % of the region's height; with a region 3 times
+    # the cylinder's the fill reaches 95 % of it at quick and overfills it at standard, where
+    # the strike-off trims it to the brim as in the paper (measured; standard's default).
     fill_height_ratio: float = field(default=1.0, metadata=_num(1.0, 5.0, unit="x cylinder height"))
 
     @property
@@ -186,9 +187,10 @@ BUILTIN_FIDELITIES: dict[str, dict[str, Any]] = {
                   fill_volume_fraction=0.15, timestep_rayleigh_fraction=0.2,
                   settle_max_s=0.25, rest_min_s=0.15, rest_max_s=0.6, rest_vrms_m_s=0.01,
                   check_interval_s=0.01, n_sectors=12, n_views=6, timeout_s=900),
+    # standard is the paper's test: the cylinder filled to the brim, then struck off
     "standard": dict(cylinder_scale=1.0, length_scale=1.0, sphere_spacing_ratio=0.525,
-                     fill_volume_fraction=0.15, timestep_rayleigh_fraction=0.15,
-                     settle_max_s=0.5, rest_min_s=0.3, rest_max_s=2.5, rest_vrms_m_s=0.005,
+                     fill_volume_fraction=0.15, fill_height_ratio=3.0, timestep_rayleigh_fraction=0.15,
+                     settle_max_s=1.2, rest_min_s=0.3, rest_max_s=2.5, rest_vrms_m_s=0.005,
                      check_interval_s=0.02, n_sectors=16, n_views=8, timeout_s=7200),
 }
 
