@@ -12,8 +12,11 @@ import statistics
 import time
 from pathlib import Path
 
+from strawcal_cli.main import parse_sets
+
 from strawcal.campaign import Evaluator
-from strawcal.config import load_config, parse_value
+from strawcal.config import load_config
+from strawcal.errors import ConfigError
 
 
 def main():
@@ -26,8 +29,12 @@ def main():
                     help="a config value, e.g. fidelity.quick.fill_height_ratio=3.0")
     ap.add_argument("--out", default="runs/bench_fidelity")
     a = ap.parse_args()
-    cfg = load_config(overrides={k: parse_value(v) for k, v in (o.split("=", 1) for o in a.overrides)})
-    params = {k: parse_value(v) for k, v in (s.split("=", 1) for s in a.sets)}
+    # the CLI's own --set parser: contact parameters by code or name, dotted config keys
+    try:
+        params, overrides = parse_sets(tuple(a.sets + a.overrides))
+        cfg = load_config(overrides=overrides)
+    except ConfigError as exc:
+        ap.error(str(exc))
     ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
     t0 = time.perf_counter()
     res = ev.evaluate([params] * a.seeds, list(range(1, a.seeds + 1)), a.fidelity)

@@ -663,7 +663,7 @@ def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, back
     state = "verified" if summary["success"] else "NOT verified within tolerance"
     click.echo(f"{state} after {summary['simulations_used']} simulations: "
                + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "
-                  f"{100 * abs(v['mean_angle_deg'] - summary['target_angle_deg']) / summary['target_angle_deg']:.2f} % "
+                  f"{v['relative_error_percent']:.2f} % "
                   "from the target) at "
                   + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
                + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg"

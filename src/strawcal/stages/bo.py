@@ -176,7 +176,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                 f"{design['seeds_needed']} seeds, but a verification set holds at most {max_verify} "
                 f"(campaign.bo_max_verify, --max-verify), which resolves about +-{design['resolvable_deg']:.2f} deg")
         # the verification the last simulations are kept for: the noise's need, within limits
-        n_final = min(max_verify, max(config.campaign.verification_seeds, batch, design["seeds_needed"]))
+        n_final = min(max_verify, max(batch, design["seeds_needed"]))
         fam = target_family(lambda z, g=gp: latent_predict(g, z)[0], k, target, bound=1.0,
                             tol=tol / 10, n_samples=1024, seed=seed + iteration)
         if fam.reachable and len(fam.points):
@@ -198,7 +198,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         # search always ends with a verified mean when the budget allows one
         reserve = cand is not None and left < n_final + batch
         if (confident or reserve) and left >= 1:
-            n_v = min(max(config.campaign.verification_seeds, design["seeds_needed"]), max_verify, left)
+            n_v = min(design["seeds_needed"], max_verify, left)  # seeds_needed >= verification_seeds
             vseeds = [seed + 100_000 + len(history) + i for i in range(n_v)]
             # in chunks of one batch: stop early once the mean is clearly off the target
             res = []
