@@ -111,19 +111,26 @@ def main():
 @click.option("--json", "as_json", is_flag=True, help="Print result.json to stdout.")
 @handle_errors
 def simulate(config_path, sets, fidelity, seed, out_dir, no_views, as_json):
-    """Run one cylinder-lifting repose test on real LIGGGHTS."""
+    """Run one cylinder-lifting repose test on real LIGGGHTS.
+
+    It fills its own packing. A bulk-matched particle density is found once per fidelity by
+    fill-only runs and cached in $XDG_CACHE_HOME/strawcal/density.
+    """
     from strawcal.simulate import simulate as run_one
 
     params, overrides = parse_sets(sets)
     cfg = load(config_path, overrides)
     seed = cfg.campaign.seed if seed is None else seed
     out = Path(out_dir) if out_dir else Path("runs") / "simulate" / f"{fidelity}-seed{seed}"
-    res = run_one(cfg, params, seed=seed, fidelity=fidelity, out_dir=out, render_views=not no_views)
+    res = run_one(cfg, params, seed=seed, fidelity=fidelity, out_dir=out, render_views=not no_views,
+                  log=lambda m: click.echo(m, err=True))
     if as_json:
         click.echo(json.dumps(res.to_json(), indent=2, sort_keys=True))
     angle = f"{res.angle_deg:.2f} +- {res.angle_sd_deg:.2f} deg ({res.angle_method})" \
         if res.angle_deg is not None else "no angle"
-    click.echo(f"{res.status}: {angle}; {res.n_particles or 0} spheres, "
+    bulk = (f"fill {res.bulk_density_kg_m3:.1f} kg/m3 with {res.particle_density_kg_m3:.1f} kg/m3 "
+            f"particles ({res.density_mode}), " if res.bulk_density_kg_m3 is not None else "")
+    click.echo(f"{res.status}: {angle}; {bulk}{res.n_particles or 0} spheres, "
                f"{res.wall_time_s or 0:.1f} s wall; results in {out}/result.json", err=as_json)
     if res.status != "ok":
         click.echo(f"reason: {res.reason}", err=True)
@@ -230,7 +237,8 @@ class StageRun:
             self.lock = CampaignLock(self.campaign_dir)
             self.evaluator = Evaluator(self.cfg, self.campaign_dir, fidelity=fidelity, jobs=jobs,
                                        executor=executor, scheduler=scheduler, backend=backend,
-                                       retry_failed=retry_failed, progress=printer(quiet))
+                                       retry_failed=retry_failed, progress=printer(quiet),
+                                       log=lambda m: click.echo(m, err=True))
 
     def __enter__(self):
         if self.lock:

@@ -27,7 +27,10 @@ def printer(quiet: bool = False):
             line = head
         else:
             ang = result.get("angle_deg")
-            what = f"{ang:.2f} deg" if ang is not None else result.get("reason", "")[:80]
+            bulk = result.get("bulk_density_kg_m3")
+            what = (f"{ang:.2f} deg" if ang is not None else
+                    f"fill {bulk:.1f} kg/m3" if bulk is not None and result["status"] == "ok" else
+                    result.get("reason", "")[:80])
             line = f"{head} | run {result.get('run_id', '')[:8]} {result['status']}: {what}"
         if live:
             click.echo("\r\033[K" + line, err=True, nl=prog.done == prog.total and result is not None)

@@ -234,7 +234,8 @@ def test_fake_liggghts_faults_then_sigkill_then_resume(tmp_path):
            "FAKE_LIGGGHTS_STATE": str(state), "FAKE_LIGGGHTS_SLEEP": "0.5",
            "FAKE_LIGGGHTS_PLAN": json.dumps({"2": "crash", "4": "hang", "6": "garbage"})}
     argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--fidelity", "tiny", "--jobs", "1",
-            "--set", "fidelity.tiny.timeout_s=2", "--name", "f", "--quiet"]
+            "--set", "fidelity.tiny.timeout_s=2", "--set", 'material.straw.density_mode="particle"',
+            "--name", "f", "--quiet"]
     sigkill_after_calls(argv, tmp_path, env, state, 8)
     store = tmp_path / "runs/f/runs"
     before = {f.parent.name: f.read_text() for f in store.glob("*/result.json")}

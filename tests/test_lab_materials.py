@@ -71,10 +71,11 @@ def test_lab_into_config_keeps_the_rest(tmp_path):
         assert r.exit_code == 0, r.output
     text = cfg.read_text()
     straw = text.split("[material.straw]")[1].split("[material.steel]")[0]
-    assert "density_kg_m3 = 41\n" in straw and "poisson_ratio = 0.3" in straw
+    # the bench measures the bulk density: it goes to the bulk-matched target, not the particles
+    assert "\nbulk_density_kg_m3 = 41\n" in straw and "poisson_ratio = 0.3" in straw
     from strawcal.config import load_config
     c = load_config(cfg)
-    assert c.straw.density_kg_m3 == 41.0
+    assert c.straw.bulk_density_kg_m3 == 41.0 and c.straw.density_kg_m3 == 45.82
     assert c.space.factor("B").default == pytest.approx(0.5, abs=1e-4)
     assert "# strawcal default configuration" in text  # comments kept
     assert set_toml_value("[a]\nx = 1  # keep\n", "a", "x", 2.0) == "[a]\nx = 2  # keep\n"

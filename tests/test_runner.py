@@ -8,7 +8,9 @@ from strawcal_cli.main import main
 
 def _simulate(tmp_path, *extra):
     out = tmp_path / "run"
-    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--out", str(out), *extra])
+    # particle mode: a fake binary cannot do the fill-only runs of a bulk-density match
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--out", str(out),
+                                  "--set", 'material.straw.density_mode="particle"', *extra])
     return r, out
 
 
@@ -75,6 +77,7 @@ def test_sigterm_kills_the_liggghts_children(fake_liggghts, tmp_path):
     script = fake_liggghts("echo $$ > pid.txt; sleep 60")
     env = {**os.environ, "STRAWCAL_LIGGGHTS": str(script)}
     p = subprocess.Popen([sys.executable, "-m", "strawcal_cli.main", "simulate", "--fidelity", "tiny",
+                          "--set", 'material.straw.density_mode="particle"',
                           "--out", str(tmp_path / "run")], env=env, stderr=subprocess.PIPE, text=True)
     pid_file = tmp_path / "run" / "pid.txt"
     deadline = time.time() + 30

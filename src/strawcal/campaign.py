@@ -112,6 +112,9 @@ class Task:
     version: str
     backend: str
     render_views: bool = True
+    phase: str = "full"
+    packing_id: str | None = None
+    packing_dir: str | None = None
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -122,9 +125,10 @@ def run_task(task: Task) -> dict[str, Any]:
     out.mkdir(parents=True)
     if task.backend == "liggghts":
         from .deck import RunSpec
-        spec = RunSpec(task.parameters, task.seed, task.fidelity)
+        spec = RunSpec(task.parameters, task.seed, task.fidelity, task.phase, task.packing_id)
         return execute_run(task.config, spec, task.run_id, task.version, out, None,
-                           task.render_views).to_json()
+                           task.render_views and task.phase != "pack",
+                           Path(task.packing_dir) if task.packing_dir else None).to_json()
     fn = load_backend(task.backend)
     started = time.perf_counter()
     res = RunResult(status="ok", reason="", run_id=task.run_id, parameters=task.parameters,
@@ -152,14 +156,26 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 class Evaluator:
-    """Turns design points into run results through the store and an executor."""
+    """Turns design points into run results through the store and an executor.
+
+    With the LIGGGHTS backend it first resolves the particle density (``strawcal.density``;
+    cached in ``<campaign>/density``), and with shared packings on (``shared_packings``, by
+    default ``campaign.shared_packings``) it fills each seed's packing once into
+    ``<campaign>/packings/<packing_id>/`` and starts every point of that seed from it.
+    """
 
     def __init__(self, config: Config, campaign_dir: str | Path, *, fidelity: str = "quick",
                  jobs: int | None = None, executor: str = "local", scheduler: str | None = None,
                  backend: str = "liggghts", retry_failed: bool = False,
                  progress: Callable[[Progress, dict[str, Any] | None], None] | None = None,
-                 render_views: bool = True):
+                 render_views: bool = True, shared_packings: bool | None = None,
+                 log: Callable[[str], None] | None = None):
         self.config = config
+        self.base_config = config
+        self.density = None  # strawcal.density.DensityMatch once resolved
+        self.shared_packings = (config.campaign.shared_packings if shared_packings is None
+                                else bool(shared_packings)) and backend == "liggghts"
+        self.log = log
         self.campaign_dir = Path(campaign_dir)
         self.fidelity = fidelity
         self.jobs = jobs
@@ -173,9 +189,22 @@ class Evaluator:
         if backend != "liggghts":
             load_backend(backend)
 
-    def _ids(self, params: dict[str, float], seed: int) -> tuple[dict[str, float], str, str]:
+    def resolve_density(self) -> Config:
+        """The config with the particle density of its density mode at this fidelity (fill-only
+        runs on first use in a bulk-matched campaign; cached)."""
+        if self.density is None and self.backend == "liggghts":
+            from .density import resolve_density
+            self.config, self.density = resolve_density(
+                self.base_config, self.fidelity, self.campaign_dir / "density",
+                jobs=self.jobs or os.cpu_count() or 1, log=self.log)
+        return self.config
+
+    def _ids(self, params: dict[str, float], seed: int,
+             packing_id: str | None = None) -> tuple[dict[str, float], str, str]:
         if self.backend == "liggghts":
-            spec, run_id, version = prepare_run(self.config, params, seed, self.fidelity)
+            phase = "lift" if packing_id else "full"
+            spec, run_id, version = prepare_run(self.config, params, seed, self.fidelity,
+                                                phase=phase, packing_id=packing_id)
             return spec.parameters, run_id, version
         full = {**self.config.space.defaults(),
                 **{self.config.space.factor(k).name: float(v) for k, v in params.items()}}
@@ -187,13 +216,16 @@ class Evaluator:
         """Results (result.json dicts) for each point, in order; reuses finished runs."""
         if len(points) != len(seeds):
             raise ValueError("one seed per point")
+        self.resolve_density()
+        packings = self.ensure_packings(sorted(set(seeds)), label) if self.shared_packings else {}
         runs_dir = self.campaign_dir / "runs"
         runs_dir.mkdir(parents=True, exist_ok=True)
         results: list[dict | None] = [None] * len(points)
         todo: list[tuple[int, Task]] = []
         prog = Progress(label, len(points))
         for i, (p, s) in enumerate(zip(points, seeds, strict=True)):
-            params, run_id, version = self._ids(p, s)
+            packing = packings.get(s)
+            params, run_id, version = self._ids(p, s, packing["run_id"] if packing else None)
             run_dir = runs_dir / run_id
             done = _read_result(run_dir)
             if done is not None and (done["status"] in FINISHED_OK or not self.retry_failed):
@@ -202,23 +234,71 @@ class Evaluator:
                 prog.reused += 1
                 prog.failed += done["status"] not in FINISHED_OK
                 continue
+            if packing is not None and packing["status"] != "ok":
+                results[i] = _failed_by_packing(run_dir, run_id, params, s, self.fidelity, packing)
+                prog.done += 1
+                prog.failed += 1
+                continue
             todo.append((i, Task(self.config, params, s, self.fidelity, str(run_dir), run_id,
-                                 version, self.backend, self.render_views)))
+                                 version, self.backend, self.render_views,
+                                 "lift" if packing else "full",
+                                 packing["run_id"] if packing else None,
+                                 packing["run_dir"] if packing else None)))
+        self._run(todo, results, prog)
+        return results  # type: ignore[return-value]
+
+    def ensure_packings(self, seeds: list[int], label: str = "") -> dict[int, dict[str, Any]]:
+        """The shared packing of each seed (result.json of its "pack" run), filled where it is
+        missing; stored in ``<campaign>/packings/<packing_id>/``."""
+        cfg = self.resolve_density()
+        home = self.campaign_dir / "packings"
+        home.mkdir(parents=True, exist_ok=True)
+        out: dict[int, dict[str, Any]] = {}
+        todo: list[tuple[int, Task]] = []
+        for s in seeds:
+            spec, pid, version = prepare_run(cfg, {}, s, self.fidelity, phase="pack")
+            done = _read_result(home / pid)
+            if done is not None and (done["status"] == "ok" or not self.retry_failed):
+                out[s] = done
+                continue
+            todo.append((s, Task(cfg, spec.parameters, s, self.fidelity, str(home / pid), pid, version,
+                                 self.backend, False, "pack")))
+        prog = Progress(f"{label} packings".strip(), len(seeds), done=len(out), reused=len(out))
+        found: list[dict | None] = [None] * len(todo)
+        self._run(list(enumerate(t for _, t in todo)), found, prog)
+        for (s, _), data in zip(todo, found, strict=True):
+            out[s] = data
+        return out
+
+    def _run(self, todo: list[tuple[int, Task]], results: list, prog: Progress) -> None:
         if self.progress:
             self.progress(prog, None)
-        if todo:
-            ex = make_executor(self.executor_kind, self.jobs, self.scheduler, self.config.slurm)
-            try:
-                for j, data in ex.map(run_task, [t for _, t in todo]):
-                    i = todo[j][0]
-                    results[i] = data
-                    prog.done += 1
-                    prog.failed += data["status"] not in FINISHED_OK
-                    if self.progress:
-                        self.progress(prog, data)
-            finally:
-                ex.close()
-        return results  # type: ignore[return-value]
+        if not todo:
+            return
+        ex = make_executor(self.executor_kind, self.jobs, self.scheduler, self.config.slurm)
+        try:
+            for j, data in ex.map(run_task, [t for _, t in todo]):
+                results[todo[j][0]] = data
+                prog.done += 1
+                prog.failed += data["status"] not in FINISHED_OK
+                if self.progress:
+                    self.progress(prog, data)
+        finally:
+            ex.close()
+
+
+def _failed_by_packing(run_dir: Path, run_id: str, params: dict[str, float], seed: int,
+                       fidelity: str, packing: dict[str, Any]) -> dict[str, Any]:
+    """A point whose shared packing failed is a failed run of its own, recorded with the
+    packing's reason and log (``--retry-failed`` redoes both)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    res = RunResult(status="failed", reason=f"its shared packing {packing['run_id']} failed: "
+                    f"{packing['reason']}", run_id=run_id, parameters=params, seed=seed,
+                    fidelity=fidelity, run_dir=str(run_dir), log_path=packing.get("log_path", ""),
+                    packing_id=packing["run_id"])
+    data = res.to_json()
+    atomic_write_json(run_dir / RESULT_NAME, data)
+    return data
 
 
 def _read_result(run_dir: Path) -> dict | None:

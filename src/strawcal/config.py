@@ -54,6 +54,11 @@ class Material:
     density_kg_m3: float = field(metadata=_num(0, 1e5, lo_open=True, unit="kg/m3"))
     poisson_ratio: float = field(metadata=_num(0.0, 0.5, unit=""))
     shear_modulus_pa: float = field(metadata=_num(0, 1e13, lo_open=True, unit="Pa"))
+    # "particle": density_kg_m3 is the particles' own density (the paper's choice, which puts
+    # the measured bulk density there). "bulk-matched": the particle density is found per
+    # fidelity so that the simulated fill weighs bulk_density_kg_m3 (strawcal.density).
+    density_mode: str = field(default="particle", metadata=_choice("particle", "bulk-matched"))
+    bulk_density_kg_m3: float = field(default=0.0, metadata=_num(0, 1e5, unit="kg/m3"))
 
     @property
     def youngs_modulus_pa(self) -> float:
@@ -123,6 +128,11 @@ class Campaign:
     bo_tolerance_percent: float = field(default=1.0, metadata=_num(0, 50, lo_open=True, unit="%"))
     # most fresh seeds in one verification set; a set of n resolves about 1.5 sd / sqrt(n)
     bo_max_verify: int = field(default=8, metadata=_num(1, 1000, integer=True))
+    # fill and settle each (seed, fidelity, particle model, density) once and start every
+    # design point with that seed from it (common random numbers; strawcal.packing)
+    shared_packings: bool = field(default=False, metadata=_bool())
+    # bulk-matched density: the simulated fill's bulk density within this % of the measured
+    density_tolerance_percent: float = field(default=3.0, metadata=_num(0, 50, lo_open=True, unit="%"))
 
 
 @dataclass(frozen=True)
@@ -170,6 +180,9 @@ class Fidelity:
     # the cylinder's the fill reaches 95 % of it at quick and overfills it at standard, where
     # the strike-off trims it to the brim as in the paper (measured; standard's default).
     fill_height_ratio: float = field(default=1.0, metadata=_num(1.0, 5.0, unit="x cylinder height"))
+    # a run that starts from a shared packing first re-settles it this long under its own
+    # contact parameters (the packing was settled under the defaults)
+    resettle_s: float = field(default=0.05, metadata=_num(0.0, 5.0, unit="s"))
 
     @property
     def effective_cohesion_scale(self) -> float:
@@ -210,6 +223,9 @@ class Config:
     slurm: Slurm = Slurm()
     measured: frozenset[str] = frozenset()   # codes whose default is a measured value
     source: str = "<default>"
+    # set by strawcal.density.resolve_density: the fidelity whose matched particle density
+    # straw.density_kg_m3 now holds ("" while a bulk-matched density is unresolved)
+    density_matched_for: str = ""
 
     def fidelity(self, name: str) -> Fidelity:
         """Return the named fidelity profile or raise ConfigError listing the known ones."""
@@ -388,10 +404,19 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         fidelities[name] = fid
 
     space, measured = _parse_space(data.get("parameters"))
+    straw = _build(Material, material["straw"], "material.straw")
+    steel = _build(Material, material["steel"], "material.steel")
+    if steel.density_mode != "particle":
+        raise ConfigError(f"material.steel.density_mode = {steel.density_mode!r}: the steel is solid;"
+                          " only 'particle' applies. Remove the key.")
+    if straw.density_mode == "bulk-matched" and straw.bulk_density_kg_m3 <= 0:
+        raise ConfigError("material.straw.density_mode = 'bulk-matched' needs the measured bulk density:"
+                          " set material.straw.bulk_density_kg_m3 (kg/m3, > 0), or use"
+                          " density_mode = 'particle'.")
     return Config(
         campaign=_build(Campaign, data.get("campaign", {}), "campaign"),
-        straw=_build(Material, material["straw"], "material.straw"),
-        steel=_build(Material, material["steel"], "material.steel"),
+        straw=straw,
+        steel=steel,
         apparatus=_build(Apparatus, data["apparatus"], "apparatus"),
         contact=_build(Contact, data.get("contact", {}), "contact"),
         particles=particles,

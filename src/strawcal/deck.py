@@ -28,16 +28,31 @@ from .particles import StrawTemplate, straw_templates, tube_stl
 
 TEMPLATE_NAME = "repose.in.j2"
 DECK_NAME = "in.repose"
+RESTART_NAME = "packing.restart"
+PHASES = ("full", "pack", "lift")
 _SAFE_WORD = re.compile(r"^[A-Za-z0-9_.\-]{1,80}$")
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """Everything that determines one simulation: natural parameter values, seed, fidelity."""
+    """Everything that determines one simulation: natural parameter values, seed, fidelity,
+    and which part of the test it runs.
+
+    ``phase`` is "full" (fill, lift, rest), "pack" (fill and strike off only, ending in a
+    restart file: a shared packing) or "lift" (start from the packing ``packing_id``).
+    """
 
     parameters: dict[str, float]
     seed: int
     fidelity: str
+    phase: str = "full"
+    packing_id: str | None = None
+
+    def __post_init__(self):
+        if self.phase not in PHASES:
+            raise ConfigError(f"run phase {self.phase!r} is not one of {', '.join(PHASES)}")
+        if (self.phase == "lift") != (self.packing_id is not None):
+            raise ConfigError("a 'lift' run needs the id of its packing, and only a 'lift' run has one")
 
 
 def template_text() -> str:
@@ -168,6 +183,13 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
     ctx: dict[str, Any] = {
         "strawcal_version": __version__,
         "run_id": run_id,
+        "phase": spec.phase,
+        "packing_id": spec.packing_id or "none",
+        "restart_file": RESTART_NAME,
+        # contact-property fixes get other ids after read_restart, so that no value stored in
+        # the packing's restart file can come back in place of this point's own
+        "prop": "c" if spec.phase == "lift" else "m",
+        "resettle_steps": max(1, round(fid.resettle_s / dt)),
         "fidelity": fid.name,
         "seed": spec.seed,
         "parameters": [[k, float(v)] for k, v in sorted(p.items())],
@@ -243,6 +265,8 @@ def run_id_for(config: Config, spec: RunSpec, liggghts_version: str) -> str:
         "parameters": {k: float(v) for k, v in sorted({**config.space.defaults(),
                                                         **spec.parameters}.items())},
         "seed": spec.seed,
+        "phase": spec.phase,
+        "packing_id": spec.packing_id,
         "fidelity": asdict(config.fidelity(spec.fidelity)),
         "straw": asdict(config.straw), "steel": asdict(config.steel),
         "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
@@ -270,7 +294,8 @@ def copy_deck(run_dir: Path, dest: Path) -> Path:
     """Copy a run's deck and the inputs it reads (no outputs) into a new folder ``dest``, where
     ``liggghts -in in.repose`` reruns it by hand; return ``dest``."""
     dest.mkdir(parents=True)
-    for f in [run_dir / DECK_NAME, *run_dir.glob("straw_*.multisphere"), run_dir / "tube.stl"]:
+    for f in [run_dir / DECK_NAME, *run_dir.glob("straw_*.multisphere"), run_dir / "tube.stl",
+              run_dir / RESTART_NAME]:
         if f.exists():
             shutil.copy(f, dest / f.name)
     return dest

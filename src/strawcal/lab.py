@@ -176,7 +176,7 @@ def analyse(path: str | Path, kind: str | None = None) -> list[Summary]:
 
 # quantity -> (config section, key) for --into
 CONFIG_TARGETS = {
-    "bulk_density": ("material.straw", "density_kg_m3"),
+    "bulk_density": ("material.straw", "bulk_density_kg_m3"),
     "static_friction_straw_straw": ("parameters.static_friction_straw_straw", "default"),
     "static_friction_straw_steel": ("parameters.static_friction_straw_steel", "default"),
     "rolling_friction_straw_straw": ("parameters.rolling_friction_straw_straw", "default"),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import shutil
 import threading
 from dataclasses import asdict, dataclass, field
@@ -19,9 +20,10 @@ from typing import Any
 from . import __version__
 from .cohesion import CONVERSION_TEXT
 from .config import Config
-from .deck import DECK_NAME, RunSpec, deck_context, run_id_for, write_deck
+from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, write_deck
 from .dump import read_dump
-from .errors import InputError, SimulationError, StrawcalError
+from .bulk import bulk_density
+from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, pile_shape, profile_angle
 from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
 from .store import atomic_write_json, atomic_write_text, json_safe
@@ -54,6 +56,12 @@ class RunResult:
     strawcal_version: str = __version__
     cohesion: dict[str, Any] = field(default_factory=dict)
     phases: dict[str, Any] = field(default_factory=dict)
+    # the fill, weighed like the paper's container (strawcal.bulk), and where it came from
+    bulk_density_kg_m3: float | None = None
+    particle_density_kg_m3: float | None = None
+    density_mode: str = "particle"
+    packing_id: str | None = None
+    bulk: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return json_safe(asdict(self))
@@ -81,11 +89,15 @@ Seed {seed}, fidelity {fidelity}. {conversion}
 
 
 def prepare_run(config: Config, parameters: dict[str, float], seed: int, fidelity: str,
-                executable: str | None = None) -> tuple[RunSpec, str, str]:
+                executable: str | None = None, *, phase: str = "full",
+                packing_id: str | None = None) -> tuple[RunSpec, str, str]:
     """Validate a run and compute its id without writing anything."""
     spec = RunSpec({k: float(v) if isinstance(v, int | float) and not isinstance(v, bool) else v
-                    for k, v in _named(config, parameters).items()}, seed, fidelity)
+                    for k, v in _named(config, parameters).items()}, seed, fidelity, phase, packing_id)
     config.fidelity(fidelity)
+    if config.straw.density_mode == "bulk-matched" and config.density_matched_for != fidelity:
+        raise ConfigError(f"the bulk-matched particle density is not resolved for fidelity {fidelity!r};"
+                          " strawcal.density.resolve_density(config, fidelity, ...) finds it first")
     config.space.validate_point(spec.parameters)
     version = liggghts_version(executable)
     run_id = run_id_for(config, spec, version)
@@ -99,16 +111,30 @@ def _named(config: Config, parameters: dict[str, Any]) -> dict[str, Any]:
 
 def simulate(config: Config, parameters: dict[str, float], *, seed: int, fidelity: str,
              out_dir: str | Path, executable: str | None = None, render_views: bool = True,
-             overwrite: bool = False) -> RunResult:
-    """Run one repose test into ``out_dir`` and return its result (also in result.json)."""
-    spec, run_id, version = prepare_run(config, parameters, seed, fidelity, executable)
+             overwrite: bool = False, density_cache: str | Path | None = None,
+             log=None) -> RunResult:
+    """Run one repose test into ``out_dir`` and return its result (also in result.json).
+
+    The run fills its own packing. A bulk-matched particle density is found first by
+    fill-only runs (``strawcal.density``), cached in ``density_cache`` (default:
+    $XDG_CACHE_HOME/strawcal/density); ``log`` receives its progress lines.
+    """
+    from .density import default_cache_dir, resolve_density
+
+    config.fidelity(fidelity)
+    config.space.validate_point(_named(config, parameters))
     find_liggghts(executable)
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         if not overwrite:
             raise InputError(f"output directory {str(out)!r} is not empty; choose a new --out or "
                              "remove it first (strawcal never overwrites a run).")
-        shutil.rmtree(out)
+    if config.density_matched_for != fidelity:
+        config, _ = resolve_density(config, fidelity, density_cache or default_cache_dir(),
+                                    executable, log=log)
+    spec, run_id, version = prepare_run(config, parameters, seed, fidelity, executable)
+    if out.exists() and any(out.iterdir()):
+        shutil.rmtree(out)  # overwrite=True (checked above)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -117,10 +143,20 @@ def simulate(config: Config, parameters: dict[str, float], *, seed: int, fidelit
 
 
 def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: Path,
-                executable: str | None, render_views: bool = True) -> RunResult:
-    """Write the deck into an existing empty ``out`` and run it (the store calls this too)."""
+                executable: str | None, render_views: bool = True,
+                packing_dir: Path | None = None) -> RunResult:
+    """Write the deck into an existing empty ``out`` and run it (the store calls this too).
+
+    A "lift" run starts from the restart file of its packing in ``packing_dir``, which is
+    linked (or copied) into ``out`` so that the run folder reruns by hand on its own.
+    """
     fid = config.fidelity(spec.fidelity)
     ctx = write_deck(out, config, spec, run_id)
+    if spec.phase == "lift":
+        if packing_dir is None or not (Path(packing_dir) / RESTART_NAME).is_file():
+            raise SimulationError(f"run {run_id} starts from packing {spec.packing_id}, but its "
+                                  f"restart file is missing in {str(packing_dir)!r}")
+        _link_or_copy(Path(packing_dir) / RESTART_NAME, out / RESTART_NAME)
     atomic_write_text(out / "README.md", RUN_README.format(
         run_id=run_id, params=", ".join(f"{k}={v:g}" for k, v in sorted(spec.parameters.items())),
         seed=spec.seed, fidelity=spec.fidelity, conversion=CONVERSION_TEXT))
@@ -133,6 +169,8 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
                   "energy_density_straw_straw_j_m3": ctx["cohesion_energy_density_straw_straw"],
                   "energy_density_straw_steel_j_m3": ctx["cohesion_energy_density_straw_steel"],
                   "similarity_scale": ctx["cohesion_similarity_scale"]},
+        particle_density_kg_m3=config.straw.density_kg_m3, density_mode=config.straw.density_mode,
+        packing_id=spec.packing_id,
     )
     if render_views:  # load OpenCV while LIGGGHTS runs, not after it
         threading.Thread(target=importlib.import_module, args=("strawcal.render",), daemon=True).start()
@@ -149,7 +187,9 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
         result.simulated_time_s = int(outcome.phases["done"].get("step", 0)) * ctx["timestep"]
     if outcome.status == "ok":
         try:
-            _measure(result, out, ctx, fid, render_views, config.campaign.angle_method)
+            _weigh_fill(result, out, ctx, config.straw.density_kg_m3)
+            if spec.phase != "pack":
+                _measure(result, out, ctx, fid, render_views, config.campaign.angle_method)
         except StrawcalError as exc:
             result.status, result.reason = "failed", f"measurement failed: {exc}"
     if result.status != "ok" and not result.reason:
@@ -159,6 +199,26 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
             " | ".join(tail(Path(result.log_path) if result.log_path else out / STDOUT_NAME, 3).splitlines()) + ")"
     atomic_write_json(out / RESULT_NAME, result.to_json())
     return result
+
+
+def _link_or_copy(src: Path, dest: Path) -> None:
+    try:
+        os.link(src, dest)  # the restart is read-only input: one copy on disk for all points
+    except OSError:
+        shutil.copyfile(src, dest)
+
+
+def _weigh_fill(result: RunResult, out: Path, ctx: dict[str, Any], particle_density: float) -> None:
+    """The bulk density of the struck (or settled) fill, as section 2.2.3 weighs the straw."""
+    filled = read_dump(out / "filled.dump")
+    if len(filled) == 0:
+        return
+    b = bulk_density(filled["x"], filled["y"], filled["z"], filled["radius"],
+                     particle_density_kg_m3=particle_density,
+                     cylinder_radius_m=ctx["cylinder_radius"], strike_height_m=ctx["strike_z"])
+    result.bulk_density_kg_m3 = b.bulk_density_kg_m3
+    result.bulk = b.to_json()
+    result.n_particles = len(filled)
 
 
 def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool,
