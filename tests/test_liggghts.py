@@ -74,3 +74,63 @@ def test_a_deck_liggghts_rejects_is_a_failed_run(liggghts, tmp_path):
     out = run_liggghts(tmp_path, "in.bad", timeout_s=60)
     assert out.status == "failed"
     assert "LIGGGHTS error" in out.reason
+
+
+def test_pack_and_lift_decks_split_the_test_at_the_strike_off(config):
+    base = {}
+    pack = render_deck(deck_context(config, RunSpec(base, 3, "tiny", "pack"), "x")[0])
+    lift = render_deck(deck_context(config, RunSpec(base, 3, "tiny", "lift", "p1"), "x")[0])
+    assert "write_restart   packing.restart" in pack and "insert/pack" in pack
+    assert "move/mesh" not in pack and "final.dump" not in pack
+    assert "read_restart    packing.restart" in lift and "create_box" not in lift
+    assert "insert/pack" not in lift and "move/mesh" in lift
+    # after a restart the contact properties are new fixes, so stored values never come back
+    assert "fix c4 all property/global coefficientFriction" in lift and "fix m4" not in lift
+    with pytest.raises(Exception, match="needs the id of its packing"):
+        RunSpec(base, 3, "tiny", "lift")
+
+
+def test_bulk_matched_density_is_found_once_and_reused(liggghts, config, tmp_path):
+    from strawcal.density import resolve_density
+
+    lines = []
+    cfg, match = resolve_density(config, "tiny", tmp_path / "d", log=lines.append)
+    assert match.mode == "bulk-matched" and cfg.density_matched_for == "tiny"
+    assert abs(match.bulk_density_kg_m3 - 45.82) <= 0.03 * 45.82
+    assert cfg.straw.density_kg_m3 == match.particle_density_kg_m3 > 2 * 45.82  # loose straw
+    steps = len(match.steps)
+    fills = sorted(p.name for p in (tmp_path / "d" / match.key).glob("step*"))
+    assert len(fills) == 2 * steps and any("step" in line for line in lines)
+    again, m2 = resolve_density(config, "tiny", tmp_path / "d", log=lines.append)
+    assert m2 == match and again.straw == cfg.straw
+    assert sorted(p.name for p in (tmp_path / "d" / match.key).glob("step*")) == fills  # nothing ran
+
+
+def test_shared_packings_fill_each_seed_once_and_resume(liggghts, config, tmp_path):
+    from strawcal.campaign import Evaluator
+
+    ev = Evaluator(config, tmp_path / "c", fidelity="tiny", jobs=2, shared_packings=True)
+    pts = [{"G": 0.02}, {"G": 0.05}, {"G": 0.02}, {"G": 0.05}]
+    res = ev.evaluate(pts, [1, 1, 2, 2], "t")
+    packs = sorted((tmp_path / "c" / "packings").iterdir())
+    assert len(packs) == 2 and all((p / "packing.restart").is_file() for p in packs)
+    for r in res:
+        assert r["status"] == "ok", r["reason"]
+        assert r["packing_id"] in {p.name for p in packs} and r["run_id"] not in {p.name for p in packs}
+        assert r["density_mode"] == "bulk-matched" and r["particle_density_kg_m3"] > 90
+        assert 30 < r["bulk_density_kg_m3"] < 60 and r["angle_deg"] is not None
+        assert (tmp_path / "c" / "runs" / r["run_id"] / "packing.restart").is_file()
+    # points of one seed share the packing; the re-settle under other contacts moves little
+    assert res[0]["packing_id"] == res[1]["packing_id"] != res[2]["packing_id"]
+    filled = json.loads((packs[0] / "result.json").read_text())
+    assert filled["status"] == "ok" and filled["bulk_density_kg_m3"] > 30
+    # a second evaluator on the same store runs nothing: packings and runs are reused
+    ev2 = Evaluator(config, tmp_path / "c", fidelity="tiny", jobs=2, shared_packings=True)
+    seen = []
+    ev2.progress = lambda prog, data: seen.append(data)
+    again = ev2.evaluate(pts, [1, 1, 2, 2], "t")
+    assert [r["run_id"] for r in again] == [r["run_id"] for r in res]
+    assert all(d is None for d in seen)  # only the summary callbacks, no finished run
+    # without shared packings the same points are other runs, each with its own fill
+    own = Evaluator(config, tmp_path / "c", fidelity="tiny", jobs=2).evaluate(pts[:1], [1], "o")
+    assert own[0]["packing_id"] is None and own[0]["run_id"] != res[0]["run_id"]

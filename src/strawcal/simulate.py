@@ -18,11 +18,11 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .bulk import bulk_density
 from .cohesion import CONVERSION_TEXT
 from .config import Config
 from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, write_deck
 from .dump import read_dump
-from .bulk import bulk_density
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, pile_shape, profile_angle
 from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
