@@ -37,6 +37,9 @@ CALIBRATION_SEEDS = (1, 2)      # fills per step: the bulk density scatters by ~
 TYPICAL_SOLID_FRACTION = 0.4    # first guess: loose straw fills about 40 % of the space
 MAX_STEPS = 6
 RECORD_NAME = "density.json"
+# fidelity fields that act only after the strike-off (or only on measurement): a change to
+# them leaves the fill, and so the matched density, as it was
+AFTER_FILL = ("rest_min_s", "rest_max_s", "resettle_s", "n_sectors", "n_views", "timeout_s", "name")
 
 
 @dataclass(frozen=True)
@@ -58,7 +61,8 @@ class DensityMatch:
 
 def _key(config: Config, fidelity: str, version: str) -> str:
     straw = {k: v for k, v in asdict(config.straw).items() if k != "density_kg_m3"}
-    payload = {"straw": straw, "fidelity": asdict(config.fidelity(fidelity)),
+    fid = {k: v for k, v in asdict(config.fidelity(fidelity)).items() if k not in AFTER_FILL}
+    payload = {"straw": straw, "fidelity": fid,
                "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
                "particles": asdict(config.particles), "defaults": config.space.defaults(),
                "steel": asdict(config.steel), "seeds": CALIBRATION_SEEDS,

@@ -76,6 +76,55 @@ def profile_angle(x, y, z, radius, *, n_sectors: int = 8, band: tuple[float, flo
                         tuple(float(v) for v in a), len(a), shape.height_m, shape.footprint_radius_m)
 
 
+@dataclass(frozen=True)
+class ConeAngle:
+    """A cone fitted to the whole upper surface of the pile (all azimuths at once)."""
+
+    angle_deg: float
+    r2: float
+    n_rings: int
+    apex_height_m: float
+
+
+def cone_angle(x, y, z, radius, *, band: tuple[float, float] = (0.2, 0.8),
+               center=(0.0, 0.0)) -> ConeAngle:
+    """Slope of the pile's heightmap: the upper envelope in square columns one sphere
+    diameter wide, its median per ring of one diameter around the axis, and a line through
+    the rings whose median height lies in ``band`` of the highest ring's (outside the peak).
+
+    Unlike a silhouette, which sees only the outermost straw at each height, this averages
+    the surface over every azimuth.
+    """
+    x, y, z, radius = (np.asarray(a, dtype=float) for a in (x, y, z, radius))
+    if len(x) < 10:
+        return ConeAngle(math.nan, math.nan, 0, math.nan)
+    w = 2.0 * float(np.median(radius))
+    ix = np.floor((x - center[0]) / w).astype(int)
+    iy = np.floor((y - center[1]) / w).astype(int)
+    cells: dict[tuple[int, int], float] = {}
+    for i, j, t in zip(ix, iy, z + radius, strict=True):
+        key = (int(i), int(j))
+        if t > cells.get(key, -math.inf):
+            cells[key] = float(t)
+    keys = np.array(list(cells))
+    tops = np.array(list(cells.values()))
+    rho = np.hypot((keys[:, 0] + 0.5) * w, (keys[:, 1] + 0.5) * w)
+    ring = (rho / w).astype(int)
+    rings = np.unique(ring)
+    med = np.array([np.median(tops[ring == k]) for k in rings])
+    rc = (rings + 0.5) * w
+    h = float(med.max())
+    peak = int(np.argmax(med))
+    keep = (np.arange(len(rings)) >= peak) & (med >= band[0] * h) & (med <= band[1] * h)
+    if keep.sum() < 3:
+        return ConeAngle(math.nan, math.nan, int(keep.sum()), h)
+    slope, icpt = np.polyfit(rc[keep], med[keep], 1)
+    pred = icpt + slope * rc[keep]
+    ss = float(((med[keep] - med[keep].mean()) ** 2).sum())
+    r2 = 1.0 - float(((med[keep] - pred) ** 2).sum()) / ss if ss > 0 else math.nan
+    return ConeAngle(math.degrees(math.atan(max(-slope, 0.0))), r2, int(keep.sum()), h)
+
+
 STANDING_HEIGHT_RATIO = 0.8
 STANDING_WALL_DEG = 70.0
 

@@ -162,6 +162,10 @@ class MaterialDB:
                 "liggghts_version": run.get("liggghts_version"), "model": v.get("model"),
                 "conversion": (run.get("cohesion") or {}).get("text", CONVERSION_TEXT),
                 "cohesion_similarity_scale": (run.get("cohesion") or {}).get("similarity_scale"),
+                # a calibrated set belongs to the particle density it was calibrated with
+                "density_mode": run.get("density_mode"),
+                "particle_density_kg_m3": run.get("particle_density_kg_m3"),
+                "bulk_density_kg_m3": run.get("bulk_density_kg_m3"),
                 "date": _now()}
 
         def tx(c):

@@ -42,15 +42,19 @@ def silhouette(snapshot: Snapshot, azimuth_deg: float, mm_per_px: float,
 
 
 def measure_views(snapshot: Snapshot, out_dir: Path | None, *, n_views: int = 4,
-                  mm_per_px: float | None = None) -> dict:
-    """Render ``n_views`` silhouettes, measure both flanks of each; mean and spread of flanks."""
+                  mm_per_px: float | None = None, azimuth_offset_deg: float = 0.0) -> dict:
+    """Render ``n_views`` silhouettes, measure both flanks of each; mean and spread of flanks.
+
+    The views lie at ``azimuth_offset_deg + 180 i / n_views``; an offset of half a step
+    (90 / n_views) gives a second, interleaved set of the same pile (the noise study).
+    """
     r_med = float(np.median(snapshot["radius"]))
     mm_per_px = mm_per_px or r_med * 1e3 / 8.0  # a sphere is 16 px across
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
     views, flanks = [], []
     for i in range(n_views):
-        az = 180.0 * i / n_views
+        az = azimuth_offset_deg + 180.0 * i / n_views
         img = silhouette(snapshot, az, mm_per_px)
         base = img.shape[0] - 21  # margin_px=20: the last pile row sits just above the plate
         entry = {"azimuth_deg": az}

@@ -167,6 +167,32 @@ def _fidelity_line(config: Config, campaign_dir: Path) -> str:
     return ("Stored simulations: " + ", ".join(parts) + ".\n") if parts else ""
 
 
+def _density_line(config: Config, campaign_dir: Path) -> str:
+    """The density mode, the particle density the runs used and what their fills weighed."""
+    import statistics
+    runs: dict[tuple[str, float], list[float]] = {}
+    for f in (campaign_dir / "runs").glob("*/result.json"):
+        try:
+            r = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue
+        if r.get("bulk_density_kg_m3") is not None and r.get("particle_density_kg_m3") is not None:
+            key = (r.get("density_mode", "particle"), round(r["particle_density_kg_m3"], 3))
+            runs.setdefault(key, []).append(r["bulk_density_kg_m3"])
+    straw = config.straw
+    head = (f"Density mode `{straw.density_mode}`: " + (
+        f"the particle density is matched per fidelity so that the simulated fill weighs the measured "
+        f"bulk density {straw.bulk_density_kg_m3:g} kg/m3 (within {config.campaign.density_tolerance_percent:g} %)."
+        if straw.density_mode == "bulk-matched" else
+        f"the particles have the configured density {straw.density_kg_m3:g} kg/m3."))
+    parts = []
+    for (mode, rho), bulks in sorted(runs.items()):
+        sd = f" +- {statistics.stdev(bulks):.2f}" if len(bulks) > 1 else ""
+        parts.append(f"{len(bulks)} runs with {rho:.2f} kg/m3 particles ({mode}) filled at "
+                     f"{statistics.mean(bulks):.2f}{sd} kg/m3")
+    return head + (" Stored runs: " + "; ".join(parts) + "." if parts else "") + "\n"
+
+
 def write_report(config: Config, campaign_dir: Path) -> Path:
     """report/report.md and report/report.html from the stage folders present."""
     d = Path(campaign_dir)
@@ -178,9 +204,10 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
           "## Inputs\n",
           _table([{"code": f.code, "name": f.name, "low": f.low, "high": f.high, "default": f.default}
                   for f in config.space.factors], ["code", "name", "low", "high", "default"]),
-          f"\nStraw: density {config.straw.density_kg_m3} kg/m3, E {config.straw.youngs_modulus_pa:.3g} Pa; "
+          f"\nStraw: E {config.straw.youngs_modulus_pa:.3g} Pa; "
           f"cylinder {config.apparatus.cylinder_inner_diameter_mm} x {config.apparatus.cylinder_height_mm} mm "
-          f"lifted at {config.apparatus.lift_speed_m_s} m/s.\n", _fidelity_line(config, d)]
+          f"lifted at {config.apparatus.lift_speed_m_s} m/s.\n", _fidelity_line(config, d),
+          _density_line(config, d)]
     figures = []
     failed_runs = []
     for stage, title in (("pb", "Plackett-Burman screening"), ("steepest", "Steepest ascent"),
