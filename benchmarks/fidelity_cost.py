@@ -35,7 +35,7 @@ def main():
         cfg = load_config(overrides=overrides)
     except ConfigError as exc:
         ap.error(str(exc))
-    ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
+    ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs, shared_packings=False)  # own fills: whole-run cost
     t0 = time.perf_counter()
     res = ev.evaluate([params] * a.seeds, list(range(1, a.seeds + 1)), a.fidelity)
     wall = time.perf_counter() - t0

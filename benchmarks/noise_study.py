@@ -67,7 +67,8 @@ def main():
     fid = cfg.fidelity(a.fidelity)
     seeds = list(range(1, a.seeds + 1))
     t0 = time.perf_counter()
-    ev = Evaluator(cfg, Path(a.out) / a.fidelity, fidelity=a.fidelity, jobs=a.jobs, log=print)
+    ev = Evaluator(cfg, Path(a.out) / a.fidelity, fidelity=a.fidelity, jobs=a.jobs, log=print,
+                   shared_packings=False)
     base = ev.evaluate([{}] * len(seeds), seeds, "default rest")
     m = ev.density
     print(f"\nfidelity {a.fidelity}, default parameters, seeds {seeds[0]}-{seeds[-1]}, particles "
@@ -131,7 +132,7 @@ def main():
             over = {f"fidelity.{a.fidelity}.rest_min_s": round(rest, 3),
                     f"fidelity.{a.fidelity}.rest_max_s": round(rest + fid.check_interval_s, 3)}
             evv = Evaluator(load_config(overrides=over), Path(a.out) / a.fidelity, fidelity=a.fidelity,
-                            jobs=a.jobs, log=print)
+                            jobs=a.jobs, log=print, shared_packings=False)
             res = [r for r in evv.evaluate([{}] * len(seeds), seeds, f"rest {v:g} s") if r["status"] == "ok"]
             label = f"{v:g} s total" if v >= 10 else f"at least {v:g} s of rest"
             for method in ("image", "profile"):

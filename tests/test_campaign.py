@@ -101,6 +101,7 @@ def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     rep = (tmp_path / "runs/s/report/report.md").read_text()
     assert "Calibrated parameter set" in rep and "fresh seeds give" in rep and "| calibrated |" in rep
+    assert "Density mode `bulk-matched`" in rep and "45.82 kg/m3" in rep
     assert (tmp_path / "runs/s/report/report.html").is_file()
     v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
     assert abs(v["mean_angle_deg"] - 42.3) < 1.0
@@ -235,7 +236,7 @@ def test_fake_liggghts_faults_then_sigkill_then_resume(tmp_path):
            "FAKE_LIGGGHTS_PLAN": json.dumps({"2": "crash", "4": "hang", "6": "garbage"})}
     argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--fidelity", "tiny", "--jobs", "1",
             "--set", "fidelity.tiny.timeout_s=2", "--set", 'material.straw.density_mode="particle"',
-            "--name", "f", "--quiet"]
+            "--set", "campaign.shared_packings=false", "--name", "f", "--quiet"]
     sigkill_after_calls(argv, tmp_path, env, state, 8)
     store = tmp_path / "runs/f/runs"
     before = {f.parent.name: f.read_text() for f in store.glob("*/result.json")}

@@ -132,5 +132,10 @@ def test_shared_packings_fill_each_seed_once_and_resume(liggghts, config, tmp_pa
     assert [r["run_id"] for r in again] == [r["run_id"] for r in res]
     assert all(d is None for d in seen)  # only the summary callbacks, no finished run
     # without shared packings the same points are other runs, each with its own fill
-    own = Evaluator(config, tmp_path / "c", fidelity="tiny", jobs=2).evaluate(pts[:1], [1], "o")
+    own = Evaluator(config, tmp_path / "c", fidelity="tiny", jobs=2,
+                    shared_packings=False).evaluate(pts[:1], [1], "o")
     assert own[0]["packing_id"] is None and own[0]["run_id"] != res[0]["run_id"]
+    # the report states the mode, the particle density and what the fills weighed
+    from strawcal.stages.chain import write_report
+    md = write_report(config, tmp_path / "c").read_text()
+    assert "Density mode `bulk-matched`" in md and "runs with" in md and "filled at" in md

@@ -130,7 +130,7 @@ class Campaign:
     bo_max_verify: int = field(default=8, metadata=_num(1, 1000, integer=True))
     # fill and settle each (seed, fidelity, particle model, density) once and start every
     # design point with that seed from it (common random numbers; strawcal.packing)
-    shared_packings: bool = field(default=False, metadata=_bool())
+    shared_packings: bool = field(default=True, metadata=_bool())
     # bulk-matched density: the simulated fill's bulk density within this % of the measured
     density_tolerance_percent: float = field(default=3.0, metadata=_num(0, 50, lo_open=True, unit="%"))
 
