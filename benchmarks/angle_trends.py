@@ -6,6 +6,11 @@ high), the other factors at their defaults, and prints a table and the means ove
 with their standard errors. Usage:
 
     python benchmarks/angle_trends.py [--fidelity quick] [--jobs 2] [--seeds 1]
+        [--levels G=0.11,0.16,0.22,0.3]
+
+``--levels CODE=V1,V2,...`` runs only that factor at those values (the others at their
+defaults), widening the config's range where a value lies outside it: how far beyond the
+Table 5 range the target lies.
 """
 
 import argparse
@@ -23,18 +28,29 @@ def main():
     ap.add_argument("--fidelity", default="quick")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--levels", default=None, metavar="CODE=V1,V2,...")
     ap.add_argument("--out", default="runs/bench_trends")
     a = ap.parse_args()
     cfg = load_config()
-    ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
-    C, G = cfg.space.factor("C"), cfg.space.factor("G")
     points, labels = [], []
-    for c in (C.low, C.center, C.high):
-        points.append({"C": c, "G": 0.01})
-        labels.append(("C", c))
-    for g in (G.low, G.center, G.high):
-        points.append({"C": C.default, "G": g})
-        labels.append(("G", g))
+    if a.levels:
+        code, _, values = a.levels.partition("=")
+        f = cfg.space.factor(code.strip())
+        levels = [float(v) for v in values.split(",")]
+        cfg = load_config(overrides={f"parameters.{f.name}.low": min(f.low, *levels),
+                                     f"parameters.{f.name}.high": max(f.high, *levels)})
+        for v in levels:
+            points.append({f.code: v})
+            labels.append((f.code, v))
+    else:
+        C, G = cfg.space.factor("C"), cfg.space.factor("G")
+        for c in (C.low, C.center, C.high):
+            points.append({"C": c, "G": 0.01})
+            labels.append(("C", c))
+        for g in (G.low, G.center, G.high):
+            points.append({"C": C.default, "G": g})
+            labels.append(("G", g))
+    ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
     pts = [p for p in points for _ in range(a.seeds)]
     seeds = [cfg.campaign.seed + i for _ in points for i in range(a.seeds)]
     t0 = time.perf_counter()

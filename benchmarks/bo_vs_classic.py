@@ -39,7 +39,9 @@ def main():
     a = ap.parse_args()
     rows = []
     for s in range(1, a.seeds + 1):
-        cfg = load_config(overrides={"campaign.seed": s})
+        # the stand-in is the paper's response surface: search it over the paper's Table 5 range
+        # of G (the embedded default reaches further for real LIGGGHTS at bulk-matched density)
+        cfg = load_config(overrides={"campaign.seed": s, "parameters.jkr_surface_energy.high": 0.11})
         tol = 0.01 * cfg.campaign.target_angle_deg
         with tempfile.TemporaryDirectory() as tmp:
             c_used, c_mean, c_ok = classical(cfg, Path(tmp) / "classic", tol)

@@ -10,9 +10,16 @@ from strawcal.config import load_config
 PAPER = Path(__file__).resolve().parents[1] / "src" / "strawcal" / "data" / "paper"
 
 
+# The paper stand-in (strawcal.standin) and the test backends built on it are the paper's own
+# response surface, in Table 5's natural units; the embedded default widens G beyond Table 5
+# (see wheat_straw.toml), so tests of the stand-in use Table 5's range.
+TABLE5 = {"parameters.jkr_surface_energy.high": 0.11}
+
+
 @pytest.fixture
 def config():
-    return load_config()
+    """The embedded default with Table 5's range of G."""
+    return load_config(overrides=TABLE5)
 
 
 @pytest.fixture

@@ -70,3 +70,24 @@ def test_density_modes_are_checked():
         load_config(overrides={"material.steel.density_mode": "bulk-matched"})
     with pytest.raises(ConfigError, match="density_mode"):
         load_config(overrides={"material.straw.density_mode": "bulk"})
+
+
+def test_cone_fit_and_silhouettes_read_a_cone_of_known_slope():
+    import importlib.util
+    from pathlib import Path
+
+    from strawcal.geometric import cone_angle
+    from strawcal.render import measure_views
+
+    spec = importlib.util.spec_from_file_location(
+        "noise_study", Path(__file__).resolve().parents[1] / "benchmarks" / "noise_study.py")
+    noise = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(noise)
+    snap = noise.synthetic_cone(40.0, 40 * R, R, np.random.default_rng(1))
+    img = measure_views(snap, None, n_views=4)
+    turned = measure_views(snap, None, n_views=4, azimuth_offset_deg=22.5)
+    assert img["angle_deg"] == pytest.approx(40.0, abs=1.5)
+    assert turned["angle_deg"] == pytest.approx(40.0, abs=1.5)
+    assert [v["azimuth_deg"] for v in turned["views"]] == [22.5, 67.5, 112.5, 157.5]
+    cone = cone_angle(snap["x"], snap["y"], snap["z"], snap["radius"])
+    assert cone.angle_deg == pytest.approx(40.0, abs=3.0) and cone.r2 > 0.9

@@ -139,3 +139,20 @@ def test_shared_packings_fill_each_seed_once_and_resume(liggghts, config, tmp_pa
     from strawcal.stages.chain import write_report
     md = write_report(config, tmp_path / "c").read_text()
     assert "Density mode `bulk-matched`" in md and "runs with" in md and "filled at" in md
+
+
+def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "benchmarks" / "noise_study.py"), "--fidelity", "tiny",
+                        "--seeds", "2", "--rest", "0.5", "--out", str(tmp_path / "n")],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout
+    for needle in ("1. measurement only", "view-choice sd of one set", "extractor error: mean",
+                   "2. between-seed scatter", "image:", "profile:", "cone:", "bulk density of the fills",
+                   "3. rest time", "at least 0.5 s of rest"):
+        assert needle in out, needle
