@@ -5,7 +5,8 @@ the real binary. ``$FAKE_LIGGGHTS_PLAN`` is a JSON object {"call number": behavi
 counted from 1 in ``$FAKE_LIGGGHTS_STATE``, which also logs "number run-directory" per call);
 behaviours: ``ok`` (default), ``crash``, ``hang``, ``garbage``, ``blowup``. An ``ok`` call
 writes what the deck would: phase lines in the log, ``filled.dump`` (a column in the
-cylinder) and ``final.dump`` (a cone whose angle rises with the deck's straw-straw rolling
+cylinder), for a packing deck (``write_restart``) a stand-in ``packing.restart`` and nothing
+more, else ``final.dump`` (a cone whose angle rises with the deck's straw-straw rolling
 friction and surface energy), after sleeping ``$FAKE_LIGGGHTS_SLEEP`` seconds.
 """
 
@@ -59,6 +60,11 @@ def pile(deck: str, log: Path) -> None:
     keep = z < top * (1 - s / base)
     cone = np.c_[s * np.cos(t), s * np.sin(t), z + r][keep][:n]
     dump(Path("filled.dump"), column, r)
+    if "write_restart" in deck:  # a shared packing: the fill and a stand-in restart file only
+        Path("packing.restart").write_text("fake restart\n")
+        log.write_text("STRAWCAL phase=settled step=100 vrms=0.001 top=0.04\n"
+                       "STRAWCAL phase=filled step=200 top=0.04\nSTRAWCAL phase=done step=200\n")
+        return
     dump(Path("final.dump"), cone, r)
     log.write_text("".join(f"STRAWCAL phase={p} step={k} vrms=0.001 top=0.04\n" for k, p in
                            ((100, "settled"), (200, "filled"), (500, "lifted")))

@@ -279,3 +279,34 @@ def test_make_bo_calibrates_then_reports_and_a_second_make_reruns_nothing(tmp_pa
     second = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert second.returncode == 0 and "strawcal calibrate" not in second.stdout
     assert len(list((tmp_path / "runs" / "mk" / "runs").iterdir())) == n_runs
+
+
+def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tmp_path, monkeypatch):
+    """The shared packing of a seed crashes: every point with that seed is a recorded failed
+    run naming the packing and its log; --retry-failed fills the packing again and runs them."""
+    from strawcal.config import load_config
+
+    state = tmp_path / "calls.txt"
+    wrapper = tmp_path / "bin" / "liggghts"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f'#!/bin/sh\nexec {sys.executable} {ROOT / "tests" / "fake_liggghts.py"} "$@"\n')
+    wrapper.chmod(0o755)
+    monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(wrapper))
+    monkeypatch.setenv("FAKE_LIGGGHTS_STATE", str(state))
+    monkeypatch.setenv("FAKE_LIGGGHTS_PLAN", json.dumps({"1": "crash"}))
+    cfg = load_config(overrides={"material.straw.density_mode": "particle"})
+    pts, seeds = [{"G": 0.02}, {"G": 0.05}], [1, 1]
+    res = Evaluator(cfg, tmp_path / "c", fidelity="tiny", jobs=1, shared_packings=True).evaluate(pts, seeds, "t")
+    assert len(calls(state)) == 1  # only the packing ran
+    for r in res:
+        assert r["status"] == "failed" and "its shared packing" in r["reason"] and "Lost atoms" in r["reason"]
+        assert r["log_path"].endswith("log.liggghts") and r["packing_id"]
+        assert (tmp_path / "c" / "runs" / r["run_id"] / "result.json").is_file()
+    again = Evaluator(cfg, tmp_path / "c", fidelity="tiny", jobs=1, shared_packings=True).evaluate(pts, seeds, "t")
+    assert [r["status"] for r in again] == ["failed", "failed"] and len(calls(state)) == 1  # kept
+    monkeypatch.setenv("FAKE_LIGGGHTS_PLAN", "{}")
+    retry = Evaluator(cfg, tmp_path / "c", fidelity="tiny", jobs=1, shared_packings=True,
+                      retry_failed=True).evaluate(pts, seeds, "t")
+    assert all(r["status"] == "ok" for r in retry), [r["reason"] for r in retry]
+    assert len(calls(state)) == 4  # the packing again, then the two points from it
+    assert all((tmp_path / "c" / "runs" / r["run_id"] / "packing.restart").is_file() for r in retry)

@@ -152,11 +152,9 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     """
     fid = config.fidelity(spec.fidelity)
     ctx = write_deck(out, config, spec, run_id)
-    if spec.phase == "lift":
-        if packing_dir is None or not (Path(packing_dir) / RESTART_NAME).is_file():
-            raise SimulationError(f"run {run_id} starts from packing {spec.packing_id}, but its "
-                                  f"restart file is missing in {str(packing_dir)!r}")
-        _link_or_copy(Path(packing_dir) / RESTART_NAME, out / RESTART_NAME)
+    restart = Path(packing_dir) / RESTART_NAME if packing_dir is not None else None
+    if spec.phase == "lift" and restart is not None and restart.is_file():
+        _link_or_copy(restart, out / RESTART_NAME)
     atomic_write_text(out / "README.md", RUN_README.format(
         run_id=run_id, params=", ".join(f"{k}={v:g}" for k, v in sorted(spec.parameters.items())),
         seed=spec.seed, fidelity=spec.fidelity, conversion=CONVERSION_TEXT))
@@ -172,6 +170,11 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
         particle_density_kg_m3=config.straw.density_kg_m3, density_mode=config.straw.density_mode,
         packing_id=spec.packing_id,
     )
+    if spec.phase == "lift" and not (out / RESTART_NAME).is_file():
+        result.reason = (f"its shared packing {spec.packing_id} has no restart file "
+                         f"({RESTART_NAME} in {str(packing_dir)!r}); rerun with --retry-failed")
+        atomic_write_json(out / RESULT_NAME, result.to_json())
+        return result
     if render_views:  # load OpenCV while LIGGGHTS runs, not after it
         threading.Thread(target=importlib.import_module, args=("strawcal.render",), daemon=True).start()
     try:
