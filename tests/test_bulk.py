@@ -49,7 +49,7 @@ def test_a_full_container_is_weighed_to_the_strike_height():
     assert fill_level(x, y, z, r, 0.02) == pytest.approx(0.04, rel=0.01)
     b = bulk_density(x, y, z, r, particle_density_kg_m3=100.0, cylinder_radius_m=0.02,
                      strike_height_m=0.04)
-    assert b.full_to_brim and b.fill_height_m == 0.04
+    assert b.full_to_brim and b.fill_height_m == pytest.approx(0.04, rel=0.01)
     # lattice spheres inside R - r only: a little less than pi/6 near the wall
     assert 0.40 < b.solid_fraction < math.pi / 6
     assert b.bulk_density_kg_m3 == pytest.approx(100.0 * b.solid_fraction)

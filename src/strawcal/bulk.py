@@ -2,7 +2,11 @@
 
 Section 2.2.3 pours the straw freely into a container, strikes it level and divides the
 straw's mass by the container's volume. The simulated fill is weighed the same way: the
-straw mass inside the cylinder below the fill height, over the volume of that cylinder.
+straw mass inside the cylinder below the fill's level, over the volume of that cylinder.
+The level, not the brim, bounds the volume even for a struck fill: the deck's strike-off
+deletes every straw with a sphere above the brim, which leaves the surface a few mm below
+it (174.8 of 180 mm at standard), where a straight edge would have left it level with
+the brim; the level measures the packing itself.
 
 The straw mass is the particle density times the *union* volume of the spheres there, found
 on a voxel grid. That is exactly how LIGGGHTS weighs a multisphere body (its template mass
@@ -21,7 +25,7 @@ import numpy as np
 from .errors import MeasurementError
 
 VOXELS_PER_RADIUS = 6  # union-volume error well below 1 % (tested against exact lenses)
-BRIM_FRACTION = 0.98   # a fill whose level reaches 98 % of the strike height is full
+BRIM_FRACTION = 0.95   # a fill whose level reaches 95 % of the strike height is full
 
 
 @dataclass(frozen=True)
@@ -98,16 +102,16 @@ def union_volume_inside(x, y, z, radius, cylinder_radius_m: float, height_m: flo
 
 def bulk_density(x, y, z, radius, *, particle_density_kg_m3: float, cylinder_radius_m: float,
                  strike_height_m: float) -> BulkDensity:
-    """Weigh a fill: straw mass inside the cylinder up to the fill height, over that volume.
+    """Weigh a fill: straw mass inside the cylinder up to the fill's level, over that volume.
 
-    The fill height is the strike height when the fill reaches the brim (the paper's full
-    container), else the fill's own level (a partial fill is weighed up to its level).
+    ``full_to_brim`` says whether the level reaches 95 % of the strike height (a struck,
+    full container) or the fill is partial; either is weighed up to its level.
     """
     level = fill_level(x, y, z, radius, cylinder_radius_m)
     if level <= 0:
         raise MeasurementError("the fill is empty: no straw to weigh (check fill_volume_fraction)")
     full = level >= BRIM_FRACTION * strike_height_m
-    height = strike_height_m if full else level
+    height = min(level, strike_height_m)
     solid = union_volume_inside(x, y, z, radius, cylinder_radius_m, height)
     volume = math.pi * cylinder_radius_m ** 2 * height
     fraction = solid / volume
