@@ -83,6 +83,10 @@ def union_volume_inside(x, y, z, radius, cylinder_radius_m: float, height_m: flo
         m = int(math.ceil(rad / h)) + 1
         off = np.arange(-m, m + 1)
         ox, oy, oz = (a.ravel() for a in np.meshgrid(off, off, off, indexing="ij"))
+        # only offsets whose voxel can reach the sphere from any centre within its base voxel
+        near = np.sqrt((np.abs(ox) - 1).clip(0) ** 2 + (np.abs(oy) - 1).clip(0) ** 2
+                       + (np.abs(oz) - 1).clip(0) ** 2) * h <= rad
+        ox, oy, oz = ox[near], oy[near], oz[near]
         sel = radius == rad
         cx, cy, cz = x[sel], y[sel], z[sel]
         # voxel (i, j, k) has its centre at ((i - nxy + 0.5) h, (j - nxy + 0.5) h, (k + 0.5) h)
