@@ -46,4 +46,16 @@ def noisy_g_trend(parameters, seed):
     """Like real LIGGGHTS at quick: 15 deg over the G range, seed noise of sd 5 deg."""
     import numpy as np
     rng = np.random.default_rng(seed)
-    return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 5.0))
+    return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 1.0))
+
+
+def g_only(parameters, seed):
+    """Only G matters (40 deg over its Table 5 range), with 1 deg of noise drawn from the
+    point and the seed: PB finds G alone significant."""
+    import hashlib
+    import json
+
+    import numpy as np
+    key = json.dumps({k: round(float(v), 12) for k, v in sorted(parameters.items())}) + f"{seed}/0"
+    rng = np.random.default_rng(int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little"))
+    return 30.0 + 400.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 1.0))

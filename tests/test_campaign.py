@@ -310,3 +310,18 @@ def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tm
     assert all(r["status"] == "ok" for r in retry), [r["reason"] for r in retry]
     assert len(calls(state)) == 4  # the packing again, then the two points from it
     assert all((tmp_path / "c" / "runs" / r["run_id"] / "packing.restart").is_file() for r in retry)
+
+
+def test_one_significant_factor_still_gives_a_response_surface(config, tmp_path):
+    """PB finds G alone: steepest ascent takes the next largest effect too, so the CCD has the
+    two factors a response surface needs (and says why)."""
+    from strawcal.stages.doe import run_ccd, run_steepest
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:g_only", jobs=2)
+    pb = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    assert pb["significant"] == ["G"]
+    st = run_steepest(config, tmp_path / "c" / "steepest", pb_dir=tmp_path / "c" / "pb", evaluator=ev)
+    assert "a response surface needs 2 factors" in st["factor_choice"]
+    assert set(st["ccd_region"]) == {"G", pb["ranking"][1]}
+    ccd = run_ccd(config, tmp_path / "c" / "ccd", steepest_dir=tmp_path / "c" / "steepest", evaluator=ev)
+    assert ccd["n_used"] == 4 + 4 + config.campaign.ccd_center_points

@@ -36,6 +36,9 @@ from .common import (
 )
 
 
+MIN_SURFACE_FACTORS = 2  # a CCD needs at least two factors (strawcal.design.doe.ccd_design)
+
+
 def _simulate_design(config: Config, space: ParameterSpace, natural: np.ndarray,
                      evaluator: Evaluator, label: str) -> list[dict]:
     """Common random numbers across the design (one seed), but replicated points (the CCD
@@ -197,6 +200,13 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
             factors = pb["ranking"][:3]
             fallback = (f"no factor was significant at p < {pb['alpha']}; following the three "
                         f"largest effects {', '.join(factors)}")
+        elif not factors and len(pb["significant"]) < MIN_SURFACE_FACTORS:
+            # a response surface (the CCD that follows) needs two factors: add the next effect
+            extra = [c for c in pb["ranking"] if c not in pb["significant"]]
+            factors = list(pb["significant"]) + extra[:MIN_SURFACE_FACTORS - len(pb["significant"])]
+            fallback = (f"only {', '.join(pb['significant'])} was significant at p < {pb['alpha']}; a "
+                        f"response surface needs {MIN_SURFACE_FACTORS} factors, so the next largest "
+                        f"effect joins it: {', '.join(factors)}")
         factors = factors or pb["significant"]
         full_space = apply_ranges(config, pb)
     if not factors:
