@@ -35,7 +35,6 @@ from .common import (
     write_summary,
 )
 
-
 MIN_SURFACE_FACTORS = 2  # a CCD needs at least two factors (strawcal.design.doe.ccd_design)
 
 
