@@ -80,6 +80,7 @@ RUN_README = """# strawcal run {run_id}
 | `straw_*.multisphere`, `tube.stl` | the particle templates and the lifted cylinder it reads |
 | `log.liggghts`, `stdout.txt` | the LIGGGHTS log and its console output |
 | `filled.dump`, `final.dump` | positions after filling and of the final pile (`id type x y z radius`) |
+| `packing.restart` | only when the run starts from a shared packing: that packing's restart file |
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
 | `result.json` | status, reason, parameters, seed, fidelity, angles, costs |
 
