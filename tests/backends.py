@@ -46,7 +46,7 @@ def noisy_g_trend(parameters, seed):
     """Like real LIGGGHTS at quick: 15 deg over the G range, seed noise of sd 5 deg."""
     import numpy as np
     rng = np.random.default_rng(seed)
-    return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 1.0))
+    return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 5.0))
 
 
 def g_only(parameters, seed):
