@@ -139,6 +139,7 @@ def test_shared_packings_fill_each_seed_once_and_resume(liggghts, config, tmp_pa
     from strawcal.stages.chain import write_report
     md = write_report(config, tmp_path / "c").read_text()
     assert "Density mode `bulk-matched`" in md and "runs with" in md and "filled at" in md
+    assert "4 of 5 runs started from 2 shared packings" in md
 
 
 def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):

@@ -171,11 +171,17 @@ def _density_line(config: Config, campaign_dir: Path) -> str:
     """The density mode, the particle density the runs used and what their fills weighed."""
     import statistics
     runs: dict[tuple[str, float], list[float]] = {}
+    packings: set[str] = set()
+    n_runs = n_from_packing = 0
     for f in (campaign_dir / "runs").glob("*/result.json"):
         try:
             r = json.loads(f.read_text())
         except (OSError, ValueError):
             continue
+        n_runs += 1
+        if r.get("packing_id"):
+            packings.add(r["packing_id"])
+            n_from_packing += 1
         if r.get("bulk_density_kg_m3") is not None and r.get("particle_density_kg_m3") is not None:
             key = (r.get("density_mode", "particle"), round(r["particle_density_kg_m3"], 3))
             runs.setdefault(key, []).append(r["bulk_density_kg_m3"])
@@ -190,7 +196,9 @@ def _density_line(config: Config, campaign_dir: Path) -> str:
         sd = f" +- {statistics.stdev(bulks):.2f}" if len(bulks) > 1 else ""
         parts.append(f"{len(bulks)} runs with {rho:.2f} kg/m3 particles ({mode}) filled at "
                      f"{statistics.mean(bulks):.2f}{sd} kg/m3")
-    return head + (" Stored runs: " + "; ".join(parts) + "." if parts else "") + "\n"
+    share = (f" {n_from_packing} of {n_runs} runs started from {len(packings)} shared packings (one per"
+             " seed, filled at the defaults)." if packings else "")
+    return head + (" Stored runs: " + "; ".join(parts) + "." if parts else "") + share + "\n"
 
 
 def write_report(config: Config, campaign_dir: Path) -> Path:
