@@ -325,3 +325,32 @@ def test_one_significant_factor_still_gives_a_response_surface(config, tmp_path)
     assert set(st["ccd_region"]) == {"G", pb["ranking"][1]}
     ccd = run_ccd(config, tmp_path / "c" / "ccd", steepest_dir=tmp_path / "c" / "steepest", evaluator=ev)
     assert ccd["n_used"] == 4 + 4 + config.campaign.ccd_center_points
+
+
+def test_two_density_matches_at_once_run_the_fills_once(tmp_path, monkeypatch):
+    """Two processes (here threads) that need the same bulk-density match: the second waits
+    for the first and reads its record; no fill runs twice or is deleted under the other."""
+    import threading
+
+    from strawcal.config import load_config
+    from strawcal.density import resolve_density
+
+    state = tmp_path / "calls.txt"
+    wrapper = tmp_path / "bin" / "liggghts"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f'#!/bin/sh\nexec {sys.executable} {ROOT / "tests" / "fake_liggghts.py"} "$@"\n')
+    wrapper.chmod(0o755)
+    monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(wrapper))
+    monkeypatch.setenv("FAKE_LIGGGHTS_STATE", str(state))
+    monkeypatch.setenv("FAKE_LIGGGHTS_SLEEP", "0.3")
+    cfg = load_config()
+    out = []
+    threads = [threading.Thread(target=lambda: out.append(resolve_density(cfg, "tiny", tmp_path / "d")[1]))
+               for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(out) == 2 and out[0] == out[1] and out[0].mode == "bulk-matched"
+    assert abs(out[0].bulk_density_kg_m3 - 45.82) <= 0.03 * 45.82
+    assert len(calls(state)) == 2 * len(out[0].steps)  # one match's fills, not two

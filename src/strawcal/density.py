@@ -17,6 +17,7 @@ reused by every later call.
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import json
 import math
@@ -87,7 +88,6 @@ def resolve_density(config: Config, fidelity: str, cache_dir: str | Path,
     fill fails or the match does not converge).
     """
     from .runner import liggghts_version
-    from .simulate import execute_run, prepare_run
 
     straw = config.straw
     if straw.density_mode == "particle":
@@ -96,14 +96,35 @@ def resolve_density(config: Config, fidelity: str, cache_dir: str | Path,
     version = liggghts_version(executable)
     key = _key(config, fidelity, version)
     home = Path(cache_dir) / key
-    record = home / RECORD_NAME
-    if record.is_file():
+    home.mkdir(parents=True, exist_ok=True)
+    # one match at a time per key: a second process (two `strawcal simulate` started together)
+    # waits, then reads the first one's record instead of deleting its fills
+    with open(home / ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            data = json.loads(record.read_text())
-            match = DensityMatch(**{**data, "steps": tuple(data["steps"])})
-            return with_density(config, fidelity, match.particle_density_kg_m3), match
-        except (OSError, ValueError, TypeError, KeyError):
-            pass  # a torn or foreign record: match again
+            return _match(config, fidelity, home, version, key, executable, jobs, log)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _read_record(record: Path) -> DensityMatch | None:
+    try:
+        data = json.loads(record.read_text())
+        return DensityMatch(**{**data, "steps": tuple(data["steps"])})
+    except (OSError, ValueError, TypeError, KeyError):
+        return None  # missing, torn or foreign: match again
+
+
+def _match(config: Config, fidelity: str, home: Path, version: str, key: str,
+           executable: str | None, jobs: int,
+           log: Callable[[str], None] | None) -> tuple[Config, DensityMatch]:
+    from .simulate import execute_run, prepare_run
+
+    straw = config.straw
+    record = home / RECORD_NAME
+    known = _read_record(record)
+    if known is not None:
+        return with_density(config, fidelity, known.particle_density_kg_m3), known
     target = straw.bulk_density_kg_m3
     tol = config.campaign.density_tolerance_percent
     rho = target / TYPICAL_SOLID_FRACTION
