@@ -281,11 +281,8 @@ def test_make_bo_calibrates_then_reports_and_a_second_make_reruns_nothing(tmp_pa
     assert len(list((tmp_path / "runs" / "mk" / "runs").iterdir())) == n_runs
 
 
-def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tmp_path, monkeypatch):
-    """The shared packing of a seed crashes: every point with that seed is a recorded failed
-    run naming the packing and its log; --retry-failed fills the packing again and runs them."""
-    from strawcal.config import load_config
-
+def _use_fake_liggghts(tmp_path, monkeypatch):
+    """Point strawcal at tests/fake_liggghts.py; return the file that logs its calls."""
     state = tmp_path / "calls.txt"
     wrapper = tmp_path / "bin" / "liggghts"
     wrapper.parent.mkdir()
@@ -293,6 +290,15 @@ def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tm
     wrapper.chmod(0o755)
     monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(wrapper))
     monkeypatch.setenv("FAKE_LIGGGHTS_STATE", str(state))
+    return state
+
+
+def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tmp_path, monkeypatch):
+    """The shared packing of a seed crashes: every point with that seed is a recorded failed
+    run naming the packing and its log; --retry-failed fills the packing again and runs them."""
+    from strawcal.config import load_config
+
+    state = _use_fake_liggghts(tmp_path, monkeypatch)
     monkeypatch.setenv("FAKE_LIGGGHTS_PLAN", json.dumps({"1": "crash"}))
     cfg = load_config(overrides={"material.straw.density_mode": "particle"})
     pts, seeds = [{"G": 0.02}, {"G": 0.05}], [1, 1]
@@ -335,13 +341,7 @@ def test_two_density_matches_at_once_run_the_fills_once(tmp_path, monkeypatch):
     from strawcal.config import load_config
     from strawcal.density import resolve_density
 
-    state = tmp_path / "calls.txt"
-    wrapper = tmp_path / "bin" / "liggghts"
-    wrapper.parent.mkdir()
-    wrapper.write_text(f'#!/bin/sh\nexec {sys.executable} {ROOT / "tests" / "fake_liggghts.py"} "$@"\n')
-    wrapper.chmod(0o755)
-    monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(wrapper))
-    monkeypatch.setenv("FAKE_LIGGGHTS_STATE", str(state))
+    state = _use_fake_liggghts(tmp_path, monkeypatch)
     monkeypatch.setenv("FAKE_LIGGGHTS_SLEEP", "0.3")
     cfg = load_config()
     out = []
