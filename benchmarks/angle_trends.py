@@ -21,6 +21,7 @@ from pathlib import Path
 
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
+from strawcal.errors import StrawcalError
 
 
 def main():
@@ -35,8 +36,11 @@ def main():
     points, labels = [], []
     if a.levels:
         code, _, values = a.levels.partition("=")
-        f = cfg.space.factor(code.strip())
-        levels = [float(v) for v in values.split(",")]
+        try:
+            f = cfg.space.factor(code.strip())
+            levels = [float(v) for v in values.split(",")]
+        except (StrawcalError, ValueError) as exc:
+            ap.error(f"--levels {a.levels!r} must be CODE=V1,V2,... (e.g. G=0.11,0.16): {exc}")
         cfg = load_config(overrides={f"parameters.{f.name}.low": min(f.low, *levels),
                                      f"parameters.{f.name}.high": max(f.high, *levels)})
         for v in levels:

@@ -124,8 +124,9 @@ def main():
         t_lift = statistics.mean(int(r["phases"]["lifted"]["step"]) * d for r, d in zip(ok, dt_step, strict=True))
         t_rest = statistics.mean(r["simulated_time_s"] - int(r["phases"]["lifted"]["step"]) * d
                                  for r, d in zip(ok, dt_step, strict=True))
+        v_end = [float(r["phases"]["rest"]["vrms"]) for r in ok]
         print(f"\n3. rest time (the default criterion stopped {t_rest:.2f} s after the lift, at "
-              f"{t_lift + t_rest:.2f} s in all)")
+              f"{t_lift + t_rest:.2f} s in all; final rms velocity {min(v_end):.2g}-{max(v_end):.2g} m/s)")
         ref = {r["seed"]: r for r in ok}
         for v in variants:
             rest = v - t_lift if v >= 10 else v
@@ -135,6 +136,9 @@ def main():
                             jobs=a.jobs, log=print, shared_packings=False)
             res = [r for r in evv.evaluate([{}] * len(seeds), seeds, f"rest {v:g} s") if r["status"] == "ok"]
             label = f"{v:g} s total" if v >= 10 else f"at least {v:g} s of rest"
+            v_end = [float(r["phases"]["rest"]["vrms"]) for r in res]
+            print(f"   {label:>22}: final rms velocity {min(v_end):.2g}-{max(v_end):.2g} m/s "
+                  f"(n = {len(res)})")
             for method in ("image", "profile"):
                 d = [r[method]["angle_deg"] - ref[r["seed"]][method]["angle_deg"] for r in res if r["seed"] in ref]
                 print(f"   {label:>22}, {method:>7}: {fmt([r[method]['angle_deg'] for r in res])}; "

@@ -32,6 +32,17 @@ def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
     assert len(list((out / "views").glob("view_*.png"))) == 4
     for f in ("in.repose", "log.liggghts", "final.dump", "filled.dump", "tube.stl", "README.md"):
         assert (out / f).is_file()
+    # the fill is weighed as LIGGGHTS weighs it: density x union volume = its inserted mass
+    import re
+
+    from strawcal.bulk import union_volume_inside
+    from strawcal.dump import read_dump
+    inserted = float(re.search(r"inserted \d+ particle templates \(mass ([0-9.e+-]+)\)",
+                               (out / "log.liggghts").read_text()).group(1))
+    filled = read_dump(out / "filled.dump")
+    union = union_volume_inside(filled["x"], filled["y"], filled["z"], filled["radius"], 0.1, 0.2)
+    assert union * res["particle_density_kg_m3"] == pytest.approx(inserted, rel=0.01)
+    assert res["bulk_density_kg_m3"] == pytest.approx(45.82, rel=0.06)
 
 
 def test_same_inputs_give_the_same_deck_byte_for_byte(config):
