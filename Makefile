@@ -19,6 +19,7 @@ setup:
 	bash .ci/setup
 
 test:
+	$(PYTHON) -m ruff check .
 	$(PYTHON) -m pytest -q
 
 run: campaign

@@ -457,7 +457,7 @@ def pso_bp_cmd(config_path, responses, coded, factors, name, target, seed, hidde
                + ", ".join(f"{k}={v:.4g}" for k, v in s["optimum_pso_bp"]["parameters"].items()))
     if not o["hits_target"]:
         click.echo("warning: " + o["message"], err=True)
-    click.echo(f"{s['wall_time_s']:.1f} s. Outputs in {out}/ (network: {s['model_file']})")
+    click.echo(f"{s['wall_time_s']:.1f} s. Outputs in {out}/ (network: {out / s['model_file']})")
 
 
 @main.command()

@@ -156,8 +156,22 @@ def test_cli_replay_and_error_exit_codes(paper, tmp_path):
                                   "--out", str(tmp_path / "pb")])
     assert r.exit_code == 0, r.output
     assert "significant at p < 0.1: C, G, E" in r.output
-    r = CliRunner().invoke(main, ["ccd", "--responses", str(tmp_path / "missing.csv"), "--out", str(tmp_path)])
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(tmp_path / "missing.csv"), "--out",
+                                  str(tmp_path / "ccd")])
     assert r.exit_code == 2 and "does not exist" in r.output
+    # a folder that is not a stage's (here: holds pb/) is never replaced by a stage's outputs
+    r = CliRunner().invoke(main, ["run-pb", "--responses", str(paper / "table6_pb.csv"), "--coded",
+                                  "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "would be replaced" in r.output and (tmp_path / "pb").is_dir()
+    # a failed replay leaves the previous complete outputs, not new results beside an old summary
+    before = {p.name: p.read_bytes() for p in (tmp_path / "pb").iterdir()}
+    short = tmp_path / "short.csv"
+    short.write_text((paper / "table6_pb.csv").read_text().splitlines()[0] + "\n"
+                     + "\n".join((paper / "table6_pb.csv").read_text().splitlines()[1:5]) + "\n")
+    r = CliRunner().invoke(main, ["run-pb", "--responses", str(short), "--coded", "--out",
+                                  str(tmp_path / "pb")])
+    assert r.exit_code != 0 and "Traceback" not in r.output
+    assert {p.name: p.read_bytes() for p in (tmp_path / "pb").iterdir()} == before
 
 
 def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):

@@ -39,7 +39,9 @@ def test_failures_are_recorded_and_dropped(config, tmp_path):
     results = [json.loads(p.read_text()) for p in (tmp_path / "c" / "runs").glob("*/result.json")]
     failed = [r for r in results if r["status"] == "failed"]
     assert len(failed) == 6 and all("simulated crash" in r["reason"] for r in failed)
-    assert (tmp_path / "c" / "pb" / "results.csv").read_text().count("simulated crash") == 6
+    # the failed stage's runs and reasons are in pb.failed/; pb/ itself was not half-written
+    assert (tmp_path / "c" / "pb.failed" / "results.csv").read_text().count("simulated crash") == 6
+    assert not (tmp_path / "c" / "pb").exists()
 
 
 def test_lock_refuses_a_second_process(tmp_path):
@@ -221,6 +223,10 @@ def test_report_lists_failed_runs_and_retry_failed_reruns_only_them(config, tmp_
                          jobs=2, retry_failed=True)
     s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev_retry)
     assert len(calls(log)) == n_before + 6 and s["n_used"] == 12
+    kept = [json.loads(p.read_text()) for p in
+            (tmp_path / "c" / "runs" / "failed-attempts").glob("*/1/result.json")]
+    assert len(kept) == 6 and all("simulated crash" in r["reason"] for r in kept)
+    assert not (tmp_path / "c" / "pb.failed").exists()  # a complete stage clears the failed one
 
 
 def test_fake_liggghts_faults_then_sigkill_then_resume(tmp_path):

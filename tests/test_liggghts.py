@@ -168,3 +168,48 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
                    "2. between-seed scatter", "image:", "profile:", "cone:", "bulk density of the fills",
                    "3. rest time", "at least 0.5 s of rest"):
         assert needle in out, needle
+
+
+def _liggghts_under(folder):
+    """PIDs of running `liggghts` processes whose working directory lies under ``folder``."""
+    import os
+    from pathlib import Path
+    pids = []
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            if (p / "comm").read_text().strip() == "liggghts" and \
+                    os.readlink(p / "cwd").startswith(str(folder)):
+                pids.append(int(p.name))
+        except OSError:
+            continue
+    return pids
+
+
+def test_sigkilled_campaign_leaves_no_liggghts_running(liggghts, tmp_path):
+    """LIGGGHTS runs in its own session (a Ctrl-C of the terminal reaches strawcal only), so
+    only PR_SET_PDEATHSIG ties it to the campaign: SIGKILL the campaign, not its group."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    argv = [sys.executable, "-m", "strawcal_cli.main", "run-pb", "--fidelity", "tiny", "--jobs", "2",
+            "--set", 'material.straw.density_mode="particle"', "--set", "campaign.shared_packings=false",
+            "--set", "fidelity.tiny.rest_min_s=20", "--set", "fidelity.tiny.rest_max_s=21",
+            "--name", "orphans", "--quiet"]  # runs of minutes: they cannot end by themselves
+    p = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while len(_liggghts_under(tmp_path)) < 2 and time.time() < deadline:
+        time.sleep(0.1)
+    assert len(_liggghts_under(tmp_path)) == 2, "the campaign never started two LIGGGHTS runs"
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 3
+    while _liggghts_under(tmp_path) and time.time() < deadline:
+        time.sleep(0.1)
+    left = _liggghts_under(tmp_path)
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"LIGGGHTS processes {left} outlived their SIGKILLed campaign"

@@ -99,6 +99,9 @@ def load_backend(spec: str) -> Callable[[dict[str, float], int], float]:
     return fn
 
 
+FAILED_ATTEMPTS = "failed-attempts"  # <store>/failed-attempts/<run_id>/<k>/: retried failures
+
+
 @dataclass
 class Task:
     """One unit of work handed to an executor (picklable for Dask)."""
@@ -121,7 +124,15 @@ def run_task(task: Task) -> dict[str, Any]:
     """Execute one task into its run directory and return result.json's content."""
     out = Path(task.run_dir)
     if out.exists():
-        shutil.rmtree(out)  # an unfinished folder from a killed run
+        if (out / RESULT_NAME).is_file():  # a recorded failure, retried: keep its evidence
+            keep = out.parent / FAILED_ATTEMPTS / out.name
+            k = 1
+            while (keep / str(k)).exists():
+                k += 1
+            keep.mkdir(parents=True, exist_ok=True)
+            out.rename(keep / str(k))
+        else:
+            shutil.rmtree(out)  # an unfinished folder from a killed run
     out.mkdir(parents=True)
     if task.backend == "liggghts":
         from .deck import RunSpec

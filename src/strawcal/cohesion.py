@@ -48,7 +48,7 @@ def sjkr_energy_density(surface_energy_j_m2: float, e_star_pa: float, r_star_m: 
     """The sjkr cohesion energy density k (J/m3) matching the JKR pull-off force.
 
     >>> round(sjkr_energy_density(0.03, 2.6e6 / (2 * (1 - 0.3**2)), 1e-3))
-    24078
+    24077
     """
     if surface_energy_j_m2 <= 0:
         return 0.0

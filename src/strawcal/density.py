@@ -32,6 +32,7 @@ from pathlib import Path
 from .config import Config
 from .deck import template_text
 from .errors import SimulationError
+from .runner import tail
 from .store import atomic_write_json
 
 CALIBRATION_SEEDS = (1, 2)      # fills per step: the bulk density scatters by ~1-2 % per seed
@@ -143,7 +144,8 @@ def _match(config: Config, fidelity: str, home: Path, version: str, key: str,
         (out / "packing.restart").unlink(missing_ok=True)  # only the weighing is wanted here
         if res.status != "ok" or res.bulk_density_kg_m3 is None:
             raise SimulationError(f"a fill-only run for the density match failed ({res.reason}); "
-                                  f"see {res.log_path}", log_path=res.log_path)
+                                  f"see {res.log_path}", log_path=res.log_path,
+                                  log_tail=tail(Path(res.log_path), 8) if res.log_path else "")
         return res.to_json()
 
     for step in range(1, MAX_STEPS + 1):

@@ -124,6 +124,33 @@ def tail(path: Path, n: int = 20) -> str:
         return ""
 
 
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+@functools.lru_cache(maxsize=1)
+def _libc():
+    import ctypes
+    import ctypes.util
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:  # pragma: no cover - not glibc/Linux
+        return None
+
+
+def _die_with_parent(parent_pid: int):
+    """preexec_fn: the kernel SIGKILLs this child when the thread that started it dies
+    (``PR_SET_PDEATHSIG``; kept across exec), so a SIGKILLed campaign leaves no LIGGGHTS
+    behind. If the parent died before the call, exit at once."""
+    libc = _libc()
+
+    def setup():
+        if libc is not None:
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os._exit(137)
+    return setup
+
+
 def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: str | None = None,
                  ) -> RunOutcome:
     """Run one deck and classify the outcome (never raises for a failing simulation)."""
@@ -138,7 +165,8 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     with open(run_dir / STDOUT_NAME, "wb") as out:
         try:
             proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
+                                    stdin=subprocess.DEVNULL, start_new_session=True,
+                                    preexec_fn=_die_with_parent(os.getpid()))
         except OSError as exc:
             raise SimulationError(f"could not start {binary}: {exc}") from None
         with _LIVE_LOCK:

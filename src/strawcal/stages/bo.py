@@ -50,7 +50,7 @@ from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
-from .common import savefig, write_csv, write_summary
+from .common import atomic_stage, failed_dir, savefig, write_csv, write_summary
 
 
 def fit_noisy_gp(x: np.ndarray, y: np.ndarray, seed: int = 0, kernel=None) -> GaussianProcessRegressor:
@@ -108,6 +108,7 @@ def reference_point(space: ParameterSpace, measured: set[str]) -> tuple[np.ndarr
     return ref, w
 
 
+@atomic_stage
 def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list[str],
            space: ParameterSpace | None = None, target: float | None = None,
            tolerance_percent: float = 1.0, budget: int = 40, batch: int | None = None,
@@ -166,7 +167,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         y = h.loc[ok, "angle"].to_numpy(float)
         if len(y) < 3:
             raise AnalysisError(f"only {len(y)} of {len(h)} BO simulations gave an angle; see "
-                                f"{out_dir / 'history.csv'}")
+                                f"{failed_dir(out_dir) / 'history.csv'}")
         gp = fit_noisy_gp(X, y, seed)
         sigma_n = noise_sd(gp)
         design = verification_design(sigma_n, tol, max_verify, config.campaign.verification_seeds)

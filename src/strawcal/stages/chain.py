@@ -20,11 +20,12 @@ from ..campaign import Evaluator
 from ..cohesion import CONVERSION_TEXT
 from ..config import Config
 from ..errors import AnalysisError, StrawcalError
-from .common import read_summary, write_summary
+from .common import atomic_stage, read_summary, write_summary
 from .doe import run_ccd, run_pb, run_steepest
 from .psobp import run_pso_bp
 
 
+@atomic_stage
 def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evaluator,
                n_seeds: int | None = None) -> dict[str, Any]:
     """Simulate an optimum with fresh seeds; mean, sd and relative error to the target.
@@ -223,6 +224,8 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                          ("pso-bp", "Surrogates: RSM, PSO-BP, Gaussian process"),
                          ("verify", "Verification"), ("bo", "Bayesian optimisation")):
         sdir = d / stage
+        if not (sdir / "summary.json").is_file() and (d / f"{stage}.failed").is_dir():
+            sdir = d / f"{stage}.failed"  # the last attempt's runs, whose analysis failed
         res = _csv_rows(sdir / ("history.csv" if stage == "bo" else "results.csv"))
         for r in res:
             if r.get("status") not in ("ok", "replayed", None):
@@ -230,7 +233,8 @@ def write_report(config: Config, campaign_dir: Path) -> Path:
                                     "status": r.get("status"), "reason": str(r.get("reason", ""))[:200]})
         if not (sdir / "summary.json").is_file():
             md.append(f"\n## {title}\n\n" + ("its analysis did not complete; the runs are in "
-                      f"`{stage}/results.csv` and failed runs are listed below.\n" if res else "not run.\n"))
+                      f"`{sdir.name}/{'history' if stage == 'bo' else 'results'}.csv` and failed runs "
+                      "are listed below.\n" if res else "not run.\n"))
             continue
         s = json.loads((sdir / "summary.json").read_text())
         md.append(f"\n## {title}\n")

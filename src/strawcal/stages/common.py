@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -15,9 +16,28 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..errors import AnalysisError, InputError  # noqa: E402
-from ..store import atomic_write_json, atomic_write_text, json_safe  # noqa: E402
+from ..store import atomic_write_json, atomic_write_text, json_safe, staged_dir  # noqa: E402
 
 SUMMARY = "summary.json"
+
+
+def atomic_stage(fn):
+    """Run a stage ``fn(config, out_dir, ...)`` into a staged folder (``store.staged_dir``):
+    its outputs replace the previous ones only when it completes."""
+    @functools.wraps(fn)
+    def wrapper(config, out_dir, *args, **kwargs):
+        with staged_dir(Path(out_dir)) as tmp:
+            return fn(config, tmp, *args, **kwargs)
+    return wrapper
+
+
+def failed_dir(out_dir: Path) -> Path:
+    """Where a stage writing into ``out_dir`` leaves its outputs if it fails (for messages)."""
+    out_dir = Path(out_dir)
+    name = out_dir.name
+    if name.startswith(".") and name.endswith(".partial"):
+        return out_dir.with_name(name[1:-len(".partial")] + ".failed")
+    return out_dir
 
 
 def write_csv(path: Path, df: pd.DataFrame) -> None:

@@ -24,6 +24,7 @@ from ..errors import AnalysisError, InputError
 from ..responses import read_responses
 from ..space import ParameterSpace
 from .common import (
+    atomic_stage,
     line_plot,
     pareto_chart,
     predicted_vs_actual,
@@ -103,6 +104,7 @@ def _narrow_for_standing(space: ParameterSpace, table: pd.DataFrame, standing: p
     return space.with_range(best.code, lo, hi), note
 
 
+@atomic_stage
 def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
            evaluator: Evaluator | None = None, alpha: float | None = None,
            standing_rounds: int = 2) -> dict[str, Any]:
@@ -181,6 +183,7 @@ def apply_ranges(config: Config, pb_summary: dict[str, Any]) -> ParameterSpace:
 
 # ----------------------------------------------------------------------- steepest
 
+@atomic_stage
 def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
                  factors: list[str] | None = None, responses: Path | None = None,
                  evaluator: Evaluator | None = None, mode: str = "paper",
@@ -307,6 +310,7 @@ def _infer_region(natural: pd.DataFrame) -> dict[str, dict[str, float]]:
     return region
 
 
+@atomic_stage
 def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
             factors: list[str] | None = None, responses: Path | None = None, coded: bool = False,
             evaluator: Evaluator | None = None, target: float | None = None,

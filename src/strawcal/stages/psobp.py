@@ -23,7 +23,7 @@ from ..responses import read_responses
 from ..surrogate.bpnn import BPSettings, settings_json, train_pso_bp
 from ..surrogate.compare import bp_fitter, cross_validate, fit_gp, fit_quadratic, stratified_split
 from ..surrogate.pso import PSOSettings, pso_minimize
-from .common import predicted_vs_actual, savefig, write_csv, write_summary
+from .common import atomic_stage, predicted_vs_actual, savefig, write_csv, write_summary
 
 
 def load_ccd_data(config: Config, *, responses: Path | None, coded: bool, ccd_dir: Path | None,
@@ -74,6 +74,7 @@ def invert(predict, lower: np.ndarray, upper: np.ndarray, target: float, *, rest
             "solution_predictions": preds, "history": hist}
 
 
+@atomic_stage
 def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
                ccd_dir: Path | None = None, factors: list[str] | None = None,
                target: float | None = None, seed: int | None = None,
@@ -155,7 +156,7 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
         "recommended_model": recommended,
         "optimum": optimum(inv_rec, recommended),
         "optimum_pso_bp": optimum(inv_bp, "pso_bp"),
-        "model_file": str(out_dir / "model.pt"),
+        "model_file": "model.pt",  # in the stage folder
         "wall_time_s": time.perf_counter() - started,
     }
     write_summary(out_dir, summary)
