@@ -12,8 +12,10 @@ from pathlib import Path
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
 from strawcal.stages.bo import run_bo
-from strawcal.stages.chain import run_verify
-from strawcal.stages.doe import run_ccd, run_pb, run_steepest
+from strawcal.stages.verify import run_verify
+from strawcal.stages.ccd import run_ccd
+from strawcal.stages.pb import run_pb
+from strawcal.stages.steepest import run_steepest
 
 BACKEND = "python:strawcal.standin:paper_response"
 

@@ -1,7 +1,9 @@
 """`strawcal` command line: parse, call one library function, say where results went.
 
-Every StrawcalError becomes a one-line message on stderr and its exit code; nothing here
-computes anything.
+Each command declares only the options it honours, from shared groups (``config_options``,
+``simulation_options``, ``replay_options``, ``out_option``). Every StrawcalError, OSError
+and unreadable file becomes a one-line message on stderr and a non-zero exit code; nothing
+here computes anything.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import click
 
-from strawcal.errors import ConfigError, StrawcalError
+from strawcal.errors import ConfigError, InputError, StrawcalError
 
 EPILOG = """\b
 Examples:
@@ -25,64 +27,144 @@ Examples:
   strawcal measure photo.jpg --mm-per-px 0.2 --overlay overlay.png --json
   strawcal run-pb --responses table6_pb.csv --coded --out runs/pb
   strawcal campaign --fidelity quick --name demo
+  strawcal config --config my.toml        # the resolved config (my changes on their base)
 """
 
+CHECK_OPTIONS = "STRAWCAL_CHECK_OPTIONS"  # tests: a command that leaves an option unread fails
 
-def handle_errors(fn):
-    """Map domain errors to a message and an exit code in one place."""
+
+class Options(dict):
+    """A command's parsed options; records which ones the command read."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.read: set[str] = set()
+        ctx = click.get_current_context(silent=True)
+        self.given = {k for k in self if ctx is not None and ctx.get_parameter_source(k)
+                      in (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT)}
+
+    def __getitem__(self, key):
+        self.read.add(key)
+        return super().__getitem__(key)
+
+    def unread(self) -> list[str]:
+        return sorted(set(self) - self.read)
+
+
+def command(fn):
+    """The body of a command: gets one ``Options``; maps errors to a message and an exit code."""
     @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
+    def wrapper(**kwargs):
+        opts = Options(kwargs)
         try:
-            return fn(*args, **kwargs)
+            result = fn(opts)
         except StrawcalError as exc:
-            click.echo(f"strawcal: error: {exc}", err=True)
-            sys.exit(exc.exit_code)
+            _fail(str(exc), exc.exit_code, getattr(exc, "log_tail", ""))
+        except OSError as exc:
+            where = f" {exc.filename!r}" if exc.filename else ""
+            _fail(f"cannot use{where}: {exc.strerror or exc}", 2)
         except KeyboardInterrupt:
-            click.echo("strawcal: interrupted; finished runs are kept, rerun to resume.", err=True)
-            sys.exit(130)
+            _fail("interrupted; finished runs are kept, rerun to resume.", 130)
+        if os.environ.get(CHECK_OPTIONS) and opts.unread():
+            _fail(f"internal: options {', '.join(opts.unread())} were accepted but not read", 70)
+        return result
     return wrapper
 
 
-def parse_sets(values: tuple[str, ...]) -> tuple[dict[str, float], dict[str, object]]:
-    """Split --set NAME=VALUE into contact parameters (by name or code) and config keys."""
-    from strawcal.config import parse_value
-    from strawcal.space import ParameterSpace
-
-    params, overrides = {}, {}
-    known = {n for n in ParameterSpace.KNOWN} | {c for c, _, _ in ParameterSpace.KNOWN.values()}
-    for item in values:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r} must look like NAME=VALUE, e.g. --set G=0.03")
-        key, raw = item.split("=", 1)
-        key = key.strip()
-        value = parse_value(raw.strip())
-        if key in known:
-            params[key] = value
-        elif "." in key:
-            overrides[key] = value
-        else:
-            import difflib
-            close = difflib.get_close_matches(key, sorted(known), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(f"--set {key}: unknown parameter{hint}; use a contact parameter "
-                              "(A-G or its name) or a dotted config key like apparatus.lift_speed_m_s")
-    return params, overrides
+def _fail(message: str, code: int, log_tail: str = "") -> None:
+    click.echo(f"strawcal: error: {message}", err=True)
+    if log_tail:
+        click.echo("last lines of its log:\n" + log_tail, err=True)
+    sys.exit(code)
 
 
-config_option = click.option("--config", "config_path", type=click.Path(dir_okay=False),
-                             default=None, help="TOML config (default: embedded wheat straw).")
-set_option = click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
-                          help="Override a contact parameter (A-G or name) or a dotted config key.")
+def _group(*decorators):
+    def apply(fn):
+        for deco in reversed(decorators):
+            fn = deco(fn)
+        return fn
+    return apply
+
+
+config_options = _group(
+    click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+                 help="TOML config: only what it changes, on its `base` (default: embedded wheat straw)."),
+    click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+                 help="Override a dotted config key (apparatus.lift_speed_m_s=0.5), repeatable."),
+)
 fidelity_option = click.option("--fidelity", default="quick", show_default=True,
                                help="Fidelity profile: tiny, quick, standard or one from the config.")
-seed_option = click.option("--seed", type=int, default=None, help="Seed (default: the config's).")
+simulation_options = _group(
+    fidelity_option,
+    click.option("--name", default=None, help="Campaign name (default: the config's); runs/<name>."),
+    click.option("--jobs", type=click.IntRange(1, 4096), default=None, help="Parallel runs (default: cores)."),
+    click.option("--executor", type=click.Choice(["local", "dask", "slurm"]), default="local",
+                 show_default=True, help="local processes, a Dask scheduler, or Slurm jobs "
+                 "([slurm] config section, via dask-jobqueue)."),
+    click.option("--scheduler", default=None, help="Dask scheduler address (with --executor dask)."),
+    click.option("--backend", default="liggghts", show_default=True,
+                 help="'liggghts' or python:MODULE:FUNCTION (f(parameters, seed) -> angle)."),
+    click.option("--retry-failed", is_flag=True, help="Rerun runs recorded as failed (their folders are kept)."),
+    click.option("--quiet", is_flag=True, help="Plain log lines only."),
+)
+replay_options = _group(
+    click.option("--responses", type=click.Path(dir_okay=False), default=None,
+                 help="Analyse this CSV (factor columns + angle) instead of simulating."),
+    click.option("--coded", is_flag=True, help="The responses' factor levels are coded (-1..+1, +-alpha)."),
+)
 out_option = click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-                          help="Output directory.")
+                          help="Output folder (default: the campaign's folder for this stage).")
+factors_option = click.option("--factors", default=None, help="Factors, by code, e.g. C,E,G.")
+target_option = click.option("--target", type=float, default=None,
+                             help="Target angle in deg (default: the config's).")
 
 
-def load(config_path, overrides=None):
-    from strawcal.config import load_config
-    return load_config(config_path, overrides or {})
+def log(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def load(opts: Options, *, contact_sets: bool = False):
+    """The config of --config and --set; returns (config, contact parameters set)."""
+    from strawcal.config import load_config, split_sets
+
+    params, overrides = split_sets(opts["sets"])
+    if params and not contact_sets:
+        raise ConfigError("--set of a contact parameter makes no sense here; set its range in the "
+                          "config ([parameters.NAME] low/high/default), or use `strawcal simulate`")
+    return load_config(opts["config_path"], overrides), params
+
+
+SIMULATION_FLAGS = {"fidelity": "--fidelity", "jobs": "--jobs", "executor": "--executor",
+                    "scheduler": "--scheduler", "backend": "--backend", "retry_failed": "--retry-failed",
+                    "quiet": "--quiet"}
+
+
+def open_campaign(opts: Options, stage: str, *, replay: bool = False):
+    """(config, campaign, stage folder) for a stage command; a replay neither locks nor
+    simulates."""
+    from strawcal_cli.progress import printer
+
+    from strawcal.workspace import Campaign, SimulationOptions, campaign_dir
+
+    cfg, _ = load(opts)
+    folder = campaign_dir(cfg, opts["name"])
+    sim = SimulationOptions(opts["fidelity"], opts["jobs"], opts["executor"], opts["scheduler"],
+                            opts["backend"], opts["retry_failed"])
+    quiet = opts["quiet"]
+    if replay:
+        unused = sorted(SIMULATION_FLAGS[k] for k in SIMULATION_FLAGS if k in opts.given)
+        if unused:
+            raise ConfigError(f"{', '.join(unused)} only apply when simulating; a replay of "
+                              "--responses runs nothing. Drop them, or drop --responses.")
+        sim = None
+    elif opts["scheduler"] and opts["executor"] != "dask":
+        raise ConfigError(f"--scheduler {opts['scheduler']} needs --executor dask (it was "
+                          f"--executor {opts['executor']})")
+    out = opts["out_dir"]
+    if stage == "" and out:
+        folder = Path(out)
+    ctx = Campaign.open(cfg, folder, sim, progress=printer(quiet), log=log)
+    return cfg, ctx, (Path(out) if out and stage else folder / stage if stage else folder)
 
 
 def _on_sigterm(signum, frame):
@@ -101,29 +183,32 @@ def main():
         signal.signal(signal.SIGTERM, _on_sigterm)
 
 
+# ------------------------------------------------------------------------- simulate
+
 @main.command()
-@config_option
-@set_option
+@config_options
 @fidelity_option
-@seed_option
+@click.option("--seed", type=int, default=None, help="Seed (default: the config's).")
 @out_option
 @click.option("--no-views", is_flag=True, help="Skip the rendered silhouettes (profile angle only).")
 @click.option("--json", "as_json", is_flag=True, help="Print result.json to stdout.")
-@handle_errors
-def simulate(config_path, sets, fidelity, seed, out_dir, no_views, as_json):
+@command
+def simulate(opts):
     """Run one cylinder-lifting repose test on real LIGGGHTS.
 
-    It fills its own packing. A bulk-matched particle density is found once per fidelity by
-    fill-only runs and cached in $XDG_CACHE_HOME/strawcal/density.
+    --set takes contact parameters too (A-G or their names). It fills its own packing. A
+    bulk-matched particle density is found once per fidelity by fill-only runs and cached in
+    $XDG_CACHE_HOME/strawcal/density.
     """
     from strawcal.simulate import simulate as run_one
 
-    params, overrides = parse_sets(sets)
-    cfg = load(config_path, overrides)
-    seed = cfg.campaign.seed if seed is None else seed
-    out = Path(out_dir) if out_dir else Path("runs") / "simulate" / f"{fidelity}-seed{seed}"
-    res = run_one(cfg, params, seed=seed, fidelity=fidelity, out_dir=out, render_views=not no_views,
-                  log=lambda m: click.echo(m, err=True))
+    cfg, params = load(opts, contact_sets=True)
+    fidelity = opts["fidelity"]
+    seed = cfg.campaign.seed if opts["seed"] is None else opts["seed"]
+    out = Path(opts["out_dir"]) if opts["out_dir"] else Path("runs") / "simulate" / f"{fidelity}-seed{seed}"
+    res = run_one(cfg, params, seed=seed, fidelity=fidelity, out_dir=out,
+                  render_views=not opts["no_views"], log=log)
+    as_json = opts["as_json"]
     if as_json:
         click.echo(json.dumps(res.to_json(), indent=2, sort_keys=True))
     angle = f"{res.angle_deg:.2f} +- {res.angle_sd_deg:.2f} deg ({res.angle_method})" \
@@ -137,6 +222,7 @@ def simulate(config_path, sets, fidelity, seed, out_dir, no_views, as_json):
         sys.exit(0 if res.status == "standing" else 3)
 
 
+# -------------------------------------------------------------------------- measure
 
 def _roi(text):
     if text is None:
@@ -148,6 +234,14 @@ def _roi(text):
     if len(vals) != 4:
         raise ConfigError(f"--roi {text!r} must be four whole numbers x,y,w,h (pixels)")
     return vals
+
+
+def _band(text):
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--band {text!r} must be two fractions like 0.2,0.8") from None
+    return lo, hi
 
 
 @main.command()
@@ -166,23 +260,21 @@ def _roi(text):
 @click.option("--overlay", type=click.Path(dir_okay=False), default=None,
               help="Write a PNG with the mask, boundary, fitted lines and angles.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-@handle_errors
-def measure(image, roi, mm_per_px, reference_mm, method, polarity, band, base_row, overlay, as_json):
+@command
+def measure(opts):
     """Measure the repose angle of a pile in a side photo."""
     from strawcal.profile import draw_overlay, extract_profile, read_image, write_png
 
-    if mm_per_px is not None and reference_mm is not None:
+    if opts["mm_per_px"] is not None and opts["reference_mm"] is not None:
         raise ConfigError("give either --mm-per-px or --reference-mm, not both")
-    try:
-        lo, hi = (float(v) for v in band.split(","))
-    except ValueError:
-        raise ConfigError(f"--band {band!r} must be two fractions like 0.2,0.8") from None
-    img = read_image(image)
-    res = extract_profile(img, roi=_roi(roi), method=method, polarity=polarity, band=(lo, hi),
-                          base_row=base_row, mm_per_px=mm_per_px, reference_mm=reference_mm)
+    img = read_image(opts["image"])
+    res = extract_profile(img, roi=_roi(opts["roi"]), method=opts["method"], polarity=opts["polarity"],
+                          band=_band(opts["band"]), base_row=opts["base_row"],
+                          mm_per_px=opts["mm_per_px"], reference_mm=opts["reference_mm"])
+    overlay = opts["overlay"]
     if overlay:
         write_png(overlay, draw_overlay(img, res))
-    if as_json:
+    if opts["as_json"]:
         click.echo(json.dumps(res.summary(), indent=2))
     else:
         click.echo(f"angle {res.angle_deg:.2f} deg (left {res.left_deg:.2f}, right {res.right_deg:.2f};"
@@ -192,272 +284,161 @@ def measure(image, roi, mm_per_px, reference_mm, method, polarity, band, base_ro
                    + (f"; overlay {overlay}" if overlay else ""))
 
 
-def campaign_options(fn):
-    """Options shared by every stage that simulates."""
-    for deco in reversed([
-        config_option, set_option, fidelity_option,
-        click.option("--name", default=None, help="Campaign name (default: the config's)."),
-        click.option("--jobs", type=int, default=None, help="Parallel runs (default: cores)."),
-        click.option("--executor", type=click.Choice(["local", "dask", "slurm"]), default="local",
-                     show_default=True, help="local processes, a Dask scheduler, or Slurm jobs "
-                     "([slurm] config section, via dask-jobqueue)."),
-        click.option("--scheduler", default=None, help="Dask scheduler address (dask executor)."),
-        click.option("--backend", default="liggghts", show_default=True,
-                     help="'liggghts' or python:MODULE:FUNCTION (f(parameters, seed) -> angle)."),
-        click.option("--retry-failed", is_flag=True, help="Rerun runs recorded as failed."),
-        click.option("--quiet", is_flag=True, help="Plain log lines only."),
-        click.option("--responses", type=click.Path(dir_okay=False), default=None,
-                     help="Analyse this CSV (factor columns + angle) instead of simulating."),
-        click.option("--coded", is_flag=True, help="The responses' factor levels are coded."),
-        out_option,
-    ]):
-        fn = deco(fn)
-    return fn
+# --------------------------------------------------------------------------- stages
 
-
-class StageRun:
-    """Resolves config, campaign folder, lock and evaluator for a stage command."""
-
-    def __init__(self, config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                 retry_failed, quiet, responses, out_dir, stage):
-        from strawcal.campaign import CampaignLock, Evaluator
-
-        params, overrides = parse_sets(sets)
-        if params:
-            raise ConfigError("--set of a contact parameter makes no sense for a stage; set its "
-                              "range in the config ([parameters.NAME] low/high/default)")
-        self.cfg = load(config_path, overrides)
-        self.campaign_dir = Path("runs") / (name or self.cfg.campaign.name)
-        self.out = Path(out_dir) if out_dir else self.campaign_dir / stage
-        self.responses = Path(responses) if responses else None
-        self.lock = None
-        self.evaluator = None
-        if self.responses is None:
-            from strawcal_cli.progress import printer
-            self.lock = CampaignLock(self.campaign_dir)
-            self.evaluator = Evaluator(self.cfg, self.campaign_dir, fidelity=fidelity, jobs=jobs,
-                                       executor=executor, scheduler=scheduler, backend=backend,
-                                       retry_failed=retry_failed, progress=printer(quiet),
-                                       log=lambda m: click.echo(m, err=True))
-
-    def __enter__(self):
-        if self.lock:
-            self.lock.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        if self.lock:
-            self.lock.__exit__(*exc)
+def _report_dropped(summary):
+    if summary.dropped:
+        log("dropped runs: " + "; ".join(summary.dropped))
 
 
 @main.command("run-pb")
-@campaign_options
-@click.option("--alpha", type=float, default=None, help="Significance level (default: config, 0.1).")
-@handle_errors
-def run_pb_cmd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-               quiet, responses, coded, out_dir, alpha):
+@config_options
+@simulation_options
+@replay_options
+@out_option
+@click.option("--alpha", type=float, default=None, help="Significance level in (0, 1) (default: config, 0.1).")
+@command
+def run_pb_cmd(opts):
     """Plackett-Burman screening of the seven contact parameters (12 runs) and its ANOVA."""
-    from strawcal.stages.doe import run_pb
+    from strawcal.stages.pb import run_pb
 
-    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                  retry_failed, quiet, responses, out_dir, "pb") as s:
-        summary = run_pb(s.cfg, s.out, responses=s.responses, coded=coded, evaluator=s.evaluator,
-                         alpha=alpha)
-    click.echo(f"significant at p < {summary['alpha']:g}: {', '.join(summary['significant']) or 'none'}"
-               f"; ranking {' > '.join(summary['ranking'])}; model F = {summary['model']['F']:.2f},"
-               f" p = {summary['model']['p']:.4f}. Outputs in {s.out}/")
-    _report_dropped(summary)
-
-
-def _report_dropped(summary):
-    if summary.get("dropped"):
-        click.echo("dropped runs: " + "; ".join(summary["dropped"]), err=True)
+    responses = opts["responses"]
+    cfg, ctx, out = open_campaign(opts, "pb", replay=bool(responses))
+    with ctx as c:
+        s = run_pb(cfg, out, responses=Path(responses) if responses else None, coded=opts["coded"],
+                   evaluator=c.evaluator, alpha=opts["alpha"])
+    click.echo(f"significant at p < {s.alpha:g}: {', '.join(s.significant) or 'none'}; ranking "
+               f"{' > '.join(s.ranking)}; model F = {s.model['F']:.2f}, p = {s.model['p']:.4f}; "
+               f"levels: {s.coding}. Outputs in {out}/")
+    _report_dropped(s)
 
 
 @main.command()
-@campaign_options
+@config_options
+@simulation_options
+@replay_options
+@out_option
 @click.option("--from", "pb_dir", type=click.Path(file_okay=False), default=None,
-              help="PB output directory (default: the campaign's pb/).")
-@click.option("--factors", default=None, help="Factors to follow, e.g. C,E,G (default: PB's significant).")
-@click.option("--mode", type=click.Choice(["paper", "gradient"]), default="paper", show_default=True)
-@click.option("--steps", type=int, default=None, help="Number of steps (default: config).")
-@handle_errors
-def steepest(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-             quiet, responses, coded, out_dir, pb_dir, factors, mode, steps):
+              help="PB output folder (default: the campaign's pb/).")
+@factors_option
+@click.option("--mode", type=click.Choice(["paper", "gradient"]), default="paper", show_default=True,
+              help="paper: equal steps across the ranges (Table 8); gradient: Box-Wilson from the centre.")
+@click.option("--steps", type=click.IntRange(2, 100), default=None, help="Number of steps (default: config).")
+@command
+def steepest(opts):
     """Steepest ascent along the significant factors; picks the CCD region."""
-    from strawcal.stages.doe import parse_factors, run_steepest
+    from strawcal.stages.steepest import run_steepest
+    from strawcal.stages.tables import parse_factors
 
-    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                  retry_failed, quiet, responses, out_dir, "steepest") as s:
-        summary = run_steepest(s.cfg, s.out, pb_dir=Path(pb_dir) if pb_dir else s.campaign_dir / "pb",
-                               factors=parse_factors(factors), responses=s.responses,
-                               evaluator=s.evaluator, mode=mode, n_steps=steps)
-    click.echo(f"factors {', '.join(summary['factors'])} ({summary['factor_choice']}); "
-               f"best step {summary['best_step']}: {summary['best_angle_deg']:.2f} deg "
-               f"({summary['best_relative_error_percent']:.2f} % from the target); CCD region "
-               + ", ".join(f"{c} {r['center']:.4g} +- {r['half_range']:.3g}"
-                           for c, r in summary["ccd_region"].items()) + f". Outputs in {s.out}/")
-    _report_dropped(summary)
+    responses = opts["responses"]
+    cfg, ctx, out = open_campaign(opts, "steepest", replay=bool(responses))
+    with ctx as c:
+        pb_dir = Path(opts["pb_dir"]) if opts["pb_dir"] else c.folder / "pb"
+        s = run_steepest(cfg, out, pb_dir=pb_dir, factors=parse_factors(opts["factors"]),
+                         responses=Path(responses) if responses else None, coded=opts["coded"],
+                         evaluator=c.evaluator, mode=opts["mode"], n_steps=opts["steps"])
+    click.echo(f"factors {', '.join(s.factors)} ({s.factor_choice}); best step {s.best_step}: "
+               f"{s.best_angle_deg:.2f} deg ({s.best_relative_error_percent:.2f} % from the target); "
+               "CCD region " + ", ".join(f"{k} {r['center']:.4g} +- {r['half_range']:.3g}"
+                                         for k, r in s.ccd_region.items()) + f". Outputs in {out}/")
+    _report_dropped(s)
 
 
 @main.command()
-@campaign_options
+@config_options
+@simulation_options
+@replay_options
+@out_option
 @click.option("--from", "steepest_dir", type=click.Path(file_okay=False), default=None,
-              help="Steepest-ascent output directory (default: the campaign's steepest/).")
-@click.option("--factors", default=None, help="Factors, e.g. C,E,G (default: steepest's).")
-@click.option("--target", type=float, default=None, help="Target angle (default: config, 42.3).")
-@click.option("--region", "region_bound", type=click.Choice(["factorial", "axial"]),
-              default="factorial", show_default=True, help="Optimise inside +-1 or +-alpha.")
-@handle_errors
-def ccd(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-        quiet, responses, coded, out_dir, steepest_dir, factors, target, region_bound):
-    """Rotatable central composite design, quadratic response surface, optimum."""
-    from strawcal.stages.doe import parse_factors, run_ccd
+              help="Steepest-ascent output folder (default: the campaign's steepest/ when simulating).")
+@factors_option
+@target_option
+@click.option("--region", type=click.Choice(["design", "factorial"]), default="design", show_default=True,
+              help="Optimise inside the design's region (a rotatable CCD's ball of radius alpha, a "
+                   "face-centred CCD's cube) or the factorial cube +-1.")
+@command
+def ccd(opts):
+    """Central composite design, quadratic response surface, stationary point, optimum."""
+    from strawcal.stages.ccd import run_ccd
+    from strawcal.stages.tables import parse_factors
 
-    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                  retry_failed, quiet, responses, out_dir, "ccd") as s:
-        st = Path(steepest_dir) if steepest_dir else (None if s.responses else s.campaign_dir / "steepest")
-        summary = run_ccd(s.cfg, s.out, steepest_dir=st, factors=parse_factors(factors),
-                          responses=s.responses, coded=coded, evaluator=s.evaluator, target=target,
-                          region_bound=region_bound)
-    click.echo(f"R2 {summary['r2']:.4f}, adj R2 {summary['adj_r2']:.4f}, pred R2 "
-               f"{summary['pred_r2']:.4f}, C.V. {summary['cv_percent']:.3f} %, adeq precision "
-               f"{summary['adeq_precision']:.2f}")
-    click.echo(summary["equation_coded"])
-    for w in summary.get("warnings", []):
-        click.echo(f"warning: {w}", err=True)
-    opt = summary["optimum"]
-    if opt.get("reachable"):
-        click.echo("optimum (closest to centre): " + ", ".join(
-            f"{k}={v:.4g}" for k, v in opt["parameters"].items())
-            + f" -> {opt['predicted_angle_deg']:.2f} deg")
+    responses = opts["responses"]
+    cfg, ctx, out = open_campaign(opts, "ccd", replay=bool(responses))
+    with ctx as c:
+        st = (Path(opts["steepest_dir"]) if opts["steepest_dir"]
+              else None if responses else c.folder / "steepest")
+        s = run_ccd(cfg, out, steepest_dir=st, factors=parse_factors(opts["factors"]),
+                    responses=Path(responses) if responses else None, coded=opts["coded"],
+                    evaluator=c.evaluator, target=opts["target"], region=opts["region"])
+    click.echo(f"R2 {s.r2:.4f}, adj R2 {s.adj_r2:.4f}, pred R2 {s.pred_r2:.4f}, C.V. {s.cv_percent:.3f} %, "
+               f"adeq precision {s.adeq_precision:.2f}; {s.design['kind']} design, alpha "
+               f"{s.design['alpha']:.5g}")
+    click.echo(s.equation_coded)
+    sp = s.stationary_point
+    click.echo(f"stationary point: {sp['kind']}" + (
+        f" at {sp['predicted_angle_deg']:.2f} deg ("
+        + ("inside" if sp.get("inside_design_region") else "outside") + " the design's region)"
+        if sp.get("coded") else ""))
+    for w in s.warnings:
+        log(f"warning: {w}")
+    o = s.optimum
+    if o.reachable:
+        click.echo(f"optimum ({s.design['search_region']}): "
+                   + ", ".join(f"{k}={v:.4g}" for k, v in o.parameters.items())
+                   + f" -> {o.predicted_angle_deg:.2f} deg")
     else:
-        click.echo(opt["message"], err=True)
-    click.echo(f"Outputs in {s.out}/")
-    _report_dropped(summary)
-
-
-
-
-@main.command()
-@campaign_options
-@click.option("--method", type=click.Choice(["classic", "bo"]), default="classic", show_default=True,
-              help="classic: PB -> steepest -> CCD -> surrogates -> verification (the paper); "
-                   "bo: Bayesian optimisation on the config's bo_factors (far fewer simulations).")
-@handle_errors
-def campaign(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-             quiet, responses, coded, out_dir, method):
-    """The whole chain: PB -> steepest ascent -> CCD -> surrogates -> verification -> report."""
-    from strawcal.stages.chain import run_bo_stage, run_campaign, write_report
-
-    if responses:
-        raise ConfigError("campaign simulates every stage; replay CSVs with run-pb/steepest/ccd")
-    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                  retry_failed, quiet, None, out_dir, "") as s:
-        if out_dir:
-            s.campaign_dir = Path(out_dir)
-            s.evaluator.campaign_dir = s.campaign_dir
-        click.echo(f"campaign {s.campaign_dir} at fidelity {fidelity} "
-                   f"({s.evaluator.executor_kind} executor, backend {backend}, method {method})", err=True)
-        if method == "bo":
-            bo = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
-            out = {"report": str(write_report(s.cfg, s.campaign_dir)), "verify": None}
-            click.echo(f"bo: {'verified' if bo['success'] else 'not verified'} after "
-                       f"{bo['simulations_used']} simulations", err=True)
-        else:
-            out = run_campaign(s.cfg, s.campaign_dir, s.evaluator, log=lambda m: click.echo(m, err=True))
-    click.echo(f"report: {out['report']} (and report.html)")
-    if out.get("verify") and "mean_angle_deg" in out["verify"]:
-        click.echo(f"store the calibrated set: strawcal materials add --from-campaign {s.campaign_dir}")
-
-
-@main.command()
-@campaign_options
-@click.option("--from", "ccd_dir", type=click.Path(file_okay=False), default=None,
-              help="CCD output directory (default: the campaign's ccd/).")
-@click.option("--seeds", "n_seeds", type=int, default=None, help="Verification seeds (default: config).")
-@handle_errors
-def verify(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-           quiet, responses, coded, out_dir, ccd_dir, n_seeds):
-    """Simulate the calibrated optimum with fresh seeds."""
-    from strawcal.stages.chain import run_verify
-
-    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                  retry_failed, quiet, None, out_dir, "verify") as s:
-        v = run_verify(s.cfg, s.out, ccd_dir=Path(ccd_dir) if ccd_dir else s.campaign_dir / "ccd",
-                       evaluator=s.evaluator, n_seeds=n_seeds)
-    if "mean_angle_deg" in v:
-        click.echo(f"verified {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {v['n_ok']} "
-                   f"seeds ({v['relative_error_percent']:.2f} % from {v['target_angle_deg']} deg). "
-                   f"Outputs in {s.out}/")
-    else:
-        click.echo("no verification run gave an angle; see " + str(s.out / "summary.json"), err=True)
-        sys.exit(3)
-
-
-@main.command()
-@config_option
-@click.option("--name", default=None, help="Campaign name (default: the config's).")
-@click.option("--out", "campaign_dir", type=click.Path(file_okay=False), default=None,
-              help="Campaign folder (default: runs/<name>).")
-@handle_errors
-def report(config_path, name, campaign_dir):
-    """Write report/report.md and report.html from a campaign's stage folders."""
-    from strawcal.stages.chain import write_report
-
-    cfg = load(config_path)
-    d = Path(campaign_dir) if campaign_dir else Path("runs") / (name or cfg.campaign.name)
-    click.echo(f"report: {write_report(cfg, d)}")
-
-
+        log(o.message)
+    click.echo(f"Outputs in {out}/")
+    _report_dropped(s)
 
 
 @main.command("pso-bp")
-@config_option
-@click.option("--responses", type=click.Path(dir_okay=False), default=None,
-              help="CCD data (factor columns + angle [+ point_type]); default: the campaign's CCD.")
-@click.option("--coded", is_flag=True, help="The responses' factor levels are coded.")
-@click.option("--factors", default=None, help="Factors to use, e.g. C,E,G (default: all in the file).")
+@config_options
 @click.option("--name", default=None, help="Campaign name (default: the config's).")
-@click.option("--target", type=float, default=None, help="Target angle (default: config, 42.3).")
+@replay_options
+@out_option
+@factors_option
+@target_option
 @click.option("--seed", type=int, default=None, help="Seed of split, PSO and training.")
 @click.option("--hidden", default="7", show_default=True, help="Hidden layer sizes, e.g. 7 or 8,4.")
 @click.option("--trainer", type=click.Choice(["lm", "adam"]), default="lm", show_default=True,
               help="Fine-tuning after PSO: Levenberg-Marquardt (trainlm) or Adam with dropout.")
-@out_option
-@handle_errors
-def pso_bp_cmd(config_path, responses, coded, factors, name, target, seed, hidden, trainer, out_dir):
+@command
+def pso_bp_cmd(opts):
     """PSO-trained BP network, inverse PSO to the target, and a cross-validated comparison
-    of RSM, PSO-BP and a Gaussian process."""
-    from strawcal.stages.doe import parse_factors
+    of RSM, PSO-BP and a Gaussian process (data: --responses or the campaign's CCD)."""
     from strawcal.stages.psobp import run_pso_bp
+    from strawcal.stages.tables import parse_factors
     from strawcal.surrogate.bpnn import BPSettings
+    from strawcal.workspace import campaign_dir
 
+    hidden = opts["hidden"]
     try:
         sizes = tuple(int(v) for v in hidden.split(","))
     except ValueError:
         sizes = ()
     if not sizes or min(sizes) < 1 or max(sizes) > 256:
         raise ConfigError(f"--hidden {hidden!r} must be layer sizes 1-256 separated by commas, e.g. 7")
-    cfg = load(config_path)
-    campaign_dir = Path("runs") / (name or cfg.campaign.name)
-    out = Path(out_dir) if out_dir else campaign_dir / "pso-bp"
-    s = run_pso_bp(cfg, out, responses=Path(responses) if responses else None, coded=coded,
-                   ccd_dir=campaign_dir / "ccd", factors=parse_factors(factors), target=target,
-                   seed=seed, settings=BPSettings(hidden=sizes, trainer=trainer))
-    m = s["metrics"]
-    click.echo("PSO-BP  " + "  ".join(f"{k}: R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in m.items()))
-    click.echo("cross-validation (LOO RMSE / Q2, k-fold RMSE):")
-    for k, v in s["cross_validation"].items():
-        click.echo(f"  {k:7s} {v['loo_rmse']:.4f} / {v['loo_q2']:.4f}, {v['kfold_rmse']:.4f}"
-                   + ("   <- recommended" if k == s["recommended_model"] else ""))
-    o = s["optimum"]
-    click.echo(f"optimum ({o['model']}): " + ", ".join(f"{k}={v:.4g}" for k, v in o["parameters"].items())
-               + f" -> {o['predicted_angle_deg']:.3f} deg; PSO-BP's own: "
-               + ", ".join(f"{k}={v:.4g}" for k, v in s["optimum_pso_bp"]["parameters"].items()))
-    if not o["hits_target"]:
-        click.echo("warning: " + o["message"], err=True)
-    click.echo(f"{s['wall_time_s']:.1f} s. Outputs in {out}/ (network: {out / s['model_file']})")
+    cfg, _ = load(opts)
+    folder = campaign_dir(cfg, opts["name"])
+    out = Path(opts["out_dir"]) if opts["out_dir"] else folder / "pso-bp"
+    responses = opts["responses"]
+    s = run_pso_bp(cfg, out, responses=Path(responses) if responses else None, coded=opts["coded"],
+                   ccd_dir=folder / "ccd", factors=parse_factors(opts["factors"]), target=opts["target"],
+                   seed=opts["seed"], settings=BPSettings(hidden=sizes, trainer=opts["trainer"]))
+    click.echo("PSO-BP  " + "  ".join(f"{k}: R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in s.metrics.items()))
+    click.echo("cross-validation (LOO RMSE / Q2, k-fold RMSE, mean loss +- SE):")
+    for k, v in s.cross_validation.items():
+        click.echo(f"  {k:7s} {v['loo_rmse']:.4f} / {v['loo_q2']:.4f}, {v['kfold_rmse']:.4f}, "
+                   f"{v['loss']:.4f} +- {v['loss_se']:.4f}" + ("   <- recommended" if k == s.recommended_model else ""))
+    click.echo(f"rule: {s.recommendation_rule}")
+    o = s.optimum
+    click.echo(f"optimum ({o.model}): " + ", ".join(f"{k}={v:.4g}" for k, v in o.parameters.items())
+               + f" -> {o.predicted_angle_deg:.3f} deg; PSO-BP's own: "
+               + ", ".join(f"{k}={v:.4g}" for k, v in s.optimum_pso_bp.parameters.items()))
+    if o.message:
+        log("warning: " + o.message)
+    click.echo(f"{s.wall_time_s:.1f} s. Outputs in {out}/ (network: {out / s.model_file})")
 
 
 @main.command()
@@ -465,47 +446,133 @@ def pso_bp_cmd(config_path, responses, coded, factors, name, target, seed, hidde
 @click.argument("points", nargs=-1, metavar="NAME=VALUE...")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="A CSV of points (one column per model input, by name or code).")
-@handle_errors
-def predict(model, points, csv_path):
+@command
+def predict(opts):
     """Predict angles with a trained PSO-BP network (model.pt of `strawcal pso-bp`)."""
-    import numpy as np
-    import pandas as pd
+    from strawcal.surrogate.bpnn import load_bp, predict_points
 
-    from strawcal.config import parse_value
-    from strawcal.space import ParameterSpace
-    from strawcal.surrogate.bpnn import load_bp
-
-    m = load_bp(model)
-    code_of = {n: c for n, (c, _, _) in ParameterSpace.KNOWN.items()}
-    if csv_path:
-        df = pd.read_csv(csv_path)
-        df = df.rename(columns={code_of[n]: n for n in m.names if code_of.get(n) in df.columns})
-        missing = [n for n in m.names if n not in df.columns]
-        if missing:
-            raise ConfigError(f"{csv_path}: missing column(s) {', '.join(missing)}")
-        X = df[m.names].to_numpy(float)
-    else:
-        vals = {}
-        for item in points:
-            if "=" not in item:
-                raise ConfigError(f"{item!r} must look like NAME=VALUE")
-            k, v = item.split("=", 1)
-            k = next((n for n in m.names if k in (n, code_of.get(n))), None) or k
-            vals[k] = parse_value(v)
-        missing = [n for n in m.names if n not in vals]
-        if missing:
-            raise ConfigError(f"give a value for {', '.join(missing)} (the model's inputs)")
-        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in vals.values()):
-            raise ConfigError("every input must be a number")
-        X = np.array([[float(vals[n]) for n in m.names]])
-    for row, y in zip(X, m.predict(X), strict=True):
-        outside = (row < m.x_min) | (row > m.x_max)
-        note = "  (outside the training range: extrapolation)" if outside.any() else ""
-        click.echo(", ".join(f"{n}={v:.4g}" for n, v in zip(m.names, row, strict=True))
-                   + f" -> {y:.3f} deg{note}")
+    model = load_bp(opts["model"])
+    for point, angle, outside in predict_points(model, assignments=list(opts["points"]),
+                                                csv_path=opts["csv_path"]):
+        click.echo(", ".join(f"{n}={v:.4g}" for n, v in point.items()) + f" -> {angle:.3f} deg"
+                   + ("  (outside the training range: extrapolation)" if outside else ""))
 
 
+@main.command()
+@config_options
+@simulation_options
+@out_option
+@click.option("--from", "ccd_dir", type=click.Path(file_okay=False), default=None,
+              help="A CCD, pso-bp or bo output folder (default: the campaign's ccd/).")
+@click.option("--seeds", "n_seeds", type=click.IntRange(1, 10000), default=None,
+              help="Verification seeds (default: config).")
+@command
+def verify(opts):
+    """Simulate the calibrated optimum with fresh seeds."""
+    from strawcal.stages.verify import run_verify
 
+    cfg, ctx, out = open_campaign(opts, "verify")
+    with ctx as c:
+        v = run_verify(cfg, out, ccd_dir=Path(opts["ccd_dir"]) if opts["ccd_dir"] else c.folder / "ccd",
+                       evaluator=c.evaluator, n_seeds=opts["n_seeds"])
+    if v.mean_angle_deg is None:
+        log(f"no verification run gave an angle; see {out / 'summary.json'}")
+        sys.exit(3)
+    click.echo(f"verified {v.mean_angle_deg:.2f} +- {v.sd_angle_deg:.2f} deg over {v.n_ok} seeds "
+               f"({v.relative_error_percent:.2f} % from {v.target_angle_deg:g} deg). Outputs in {out}/")
+
+
+@main.command()
+@config_options
+@simulation_options
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Campaign folder (default: runs/<name>).")
+@click.option("--method", type=click.Choice(["classic", "bo"]), default="classic", show_default=True,
+              help="classic: PB -> steepest -> CCD -> surrogates -> verification (the paper); "
+                   "bo: Bayesian optimisation (far fewer simulations).")
+@command
+def campaign(opts):
+    """The whole chain: PB -> steepest ascent -> CCD -> surrogates -> verification -> report."""
+    from strawcal.report import write_report
+    from strawcal.stages.bo import run_bo_stage
+    from strawcal.stages.chain import run_campaign
+
+    cfg, ctx, _ = open_campaign(opts, "")
+    method = opts["method"]
+    with ctx as c:
+        ev = c.evaluator
+        log(f"campaign {c.folder} at fidelity {ev.fidelity} ({ev.executor_kind} executor, backend "
+            f"{ev.backend}, method {method})")
+        if method == "bo":
+            bo = run_bo_stage(cfg, c.folder, ev, log=log)
+            report, verified = write_report(cfg, c.folder), None
+            log(f"bo: {'verified' if bo.success else 'not verified'} after {bo.simulations_used} simulations")
+        else:
+            res = run_campaign(cfg, c.folder, ev, log=log)
+            report, verified = res.report, res.verify
+    click.echo(f"report: {report} (and report.html)")
+    if verified is not None and verified.mean_angle_deg is not None:
+        click.echo(f"store the calibrated set: strawcal materials add --from-campaign {c.folder}")
+
+
+@main.command()
+@config_options
+@simulation_options
+@out_option
+@click.option("--method", type=click.Choice(["bo"]), default="bo", show_default=True,
+              help="Calibration method (bo: Gaussian-process Bayesian optimisation to the target).")
+@click.option("--factors", default=None,
+              help="Factors, e.g. C,E,G (default: PB's significant, else the config's bo_factors).")
+@click.option("--budget", type=click.IntRange(1, 100000), default=None,
+              help="Most simulations, verification included (default: config).")
+@click.option("--tolerance-percent", type=float, default=None,
+              help="Stop when a verified mean is this close (default: config, 1 %).")
+@target_option
+@click.option("--max-verify", type=click.IntRange(1, 1000), default=None,
+              help="Most fresh seeds in one verification set (default: config, 8).")
+@command
+def calibrate(opts):
+    """Calibrate to the target angle with few simulations (Bayesian optimisation)."""
+    from strawcal.stages.bo import run_bo_stage
+    from strawcal.stages.tables import parse_factors
+
+    log(f"method {opts['method']}: Gaussian-process Bayesian optimisation to the target")
+    cfg, ctx, out = open_campaign(opts, "bo")
+    with ctx as c:
+        s = run_bo_stage(cfg, c.folder, c.evaluator, out=out, factors=parse_factors(opts["factors"]),
+                         budget=opts["budget"], tolerance_percent=opts["tolerance_percent"],
+                         target=opts["target"], max_verify=opts["max_verify"], log=log)
+    v = s.verification
+    state = "verified" if s.success else "NOT verified within tolerance"
+    click.echo(f"{state} after {s.simulations_used} simulations: "
+               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "
+                  f"{v['relative_error_percent']:.2f} % from the target) at "
+                  + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
+               + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg" if v and v.get("ci95_deg") else "")
+               + f"; noise sd {s.noise['gp_white_noise_sd_deg']:.2f} deg. Outputs in {out}/")
+    if not s.success:
+        sys.exit(3)
+
+
+@main.command()
+@config_options
+@click.option("--name", default=None, help="Campaign name (default: the config's).")
+@click.option("--out", "campaign_dir", type=click.Path(file_okay=False), default=None,
+              help="Campaign folder (default: runs/<name>).")
+@command
+def report(opts):
+    """Write report/report.md and report.html from a campaign's stage folders."""
+    from strawcal.report import write_report
+    from strawcal.workspace import campaign_dir
+
+    cfg, _ = load(opts)
+    d = campaign_dir(cfg, opts["name"], opts["campaign_dir"])
+    if not d.is_dir():
+        raise InputError(f"no campaign at {d}; give --name or --out of an existing campaign folder")
+    click.echo(f"report: {write_report(cfg, d)}")
+
+
+# ------------------------------------------------------------------- lab and config
 
 @main.command()
 @click.argument("csv_file", type=click.Path(dir_okay=False))
@@ -514,8 +581,8 @@ def predict(model, points, csv_path):
 @click.option("--into", "into", type=click.Path(dir_okay=False), default=None,
               help="Write the measured values into this material config (other lines kept).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
-@handle_errors
-def lab(csv_file, kind, into, as_json):
+@command
+def lab(opts):
     """Bench measurements -> DEM inputs: moisture, bulk density, friction (tan theta), restitution.
 
     \b
@@ -525,15 +592,14 @@ def lab(csv_file, kind, into, as_json):
       friction      angle_deg[,pair][,type]   pair: straw-straw|straw-steel, type: static|rolling
       restitution   H1_mm,H2_mm[,pair]
     """
-    from dataclasses import asdict as _asdict
+    from dataclasses import asdict
 
-    from strawcal.config import load_config
-    from strawcal.lab import analyse, set_toml_value, values_for_config
-    from strawcal.store import atomic_write_text
+    from strawcal.lab import analyse, write_into_config
 
-    sums = analyse(csv_file, kind)
+    sums = analyse(opts["csv_file"], opts["kind"])
+    as_json = opts["as_json"]
     if as_json:
-        click.echo(json.dumps([_asdict(s) for s in sums], indent=2))
+        click.echo(json.dumps([asdict(s) for s in sums], indent=2))
     for s in sums:
         unit = f" {s.unit}" if s.unit else ""
         msg = f"{s.quantity}: {s.mean:.4g}{unit} +- {s.sd:.3g} (n = {s.n})"
@@ -542,36 +608,29 @@ def lab(csv_file, kind, into, as_json):
                     + ", ".join(f"line {o['line']} = {o['value']:g}" for o in s.outliers)
                     + f"; the mean of all {len(s.values)} would be {s.mean_all:.4g}{unit}")
         click.echo(msg, err=as_json)
+    into = opts["into"]
     if into:
-        target = Path(into)
-        if not target.is_file():
-            raise ConfigError(f"--into {into}: no such config file (copy the default with "
-                              "`strawcal config > my.toml` first)")
-        text = target.read_text()
-        updates = values_for_config(sums)
-        if not updates:
-            raise ConfigError("none of these measurements is a config value (moisture content is "
-                              "reported only)")
-        for (section, key), value in updates.items():
-            text = set_toml_value(text, section, key, value)
-        tmp = target.with_name(f".{target.name}.check.toml")
-        tmp.write_text(text)
-        try:
-            load_config(tmp)  # the edited file must still be a valid config
-        finally:
-            tmp.unlink()
-        atomic_write_text(target, text)
+        updates = write_into_config(into, sums)
         click.echo(f"wrote {', '.join(f'{s}.{k} = {v:.6g}' for (s, k), v in updates.items())} into {into}",
                    err=as_json)
 
 
 @main.command("config")
-@handle_errors
-def config_cmd():
-    """Print the embedded default configuration (the paper's wheat straw) as TOML."""
-    from strawcal.config import default_config_text
-    click.echo(default_config_text(), nl=False)
+@config_options
+@command
+def config_cmd(opts):
+    """Print a configuration as TOML: the embedded default (the paper's wheat straw), or with
+    --config/--set the resolved one (the file's changes on its base, then the overrides)."""
+    from strawcal.config import default_config_text, document_to_toml
 
+    if opts["config_path"] is None and not opts["sets"]:
+        click.echo(default_config_text(), nl=False)
+        return
+    cfg, _ = load(opts)
+    click.echo(f"# resolved from {cfg.source}\n" + document_to_toml(cfg.document), nl=False)
+
+
+# ------------------------------------------------------------------------ materials
 
 db_option = click.option("--db", type=click.Path(dir_okay=False), default=None,
                          help="Material database (default: $STRAWCAL_DB or ~/.local/share/strawcal/materials.sqlite).")
@@ -584,38 +643,41 @@ def materials():
 
 @materials.command("list")
 @db_option
-@handle_errors
-def materials_list(db):
+@command
+def materials_list(opts):
     """List the materials and how many parameter sets each has."""
     from strawcal.materials import MaterialDB
-    m = MaterialDB(db)
-    for row in m.list():
+
+    for row in MaterialDB(opts["db"], create=False).list():
         click.echo(f"{row['name']:24s} {row['parameter_sets']:3d} set(s)  {row['description']}")
 
 
 @materials.command("show")
 @click.argument("name")
 @db_option
-@handle_errors
-def materials_show(name, db):
+@command
+def materials_show(opts):
     """Everything stored about one material (JSON)."""
     from strawcal.materials import MaterialDB
-    click.echo(json.dumps(MaterialDB(db).show(name), indent=2))
+
+    click.echo(json.dumps(MaterialDB(opts["db"], create=False).show(opts["name"]), indent=2))
 
 
 @materials.command("add")
 @click.option("--from-campaign", "campaign_dir", type=click.Path(file_okay=False), required=True,
               help="A finished campaign folder (with verify/summary.json).")
 @click.option("--name", default=None, help="Material name (default: the config's campaign name).")
-@config_option
+@config_options
 @db_option
-@handle_errors
-def materials_add(campaign_dir, name, config_path, db):
+@command
+def materials_add(opts):
     """Store a campaign's verified parameter set with its provenance."""
     from strawcal.materials import MaterialDB
-    cfg = load(config_path)
-    mdb = MaterialDB(db)
-    set_id = mdb.add_from_campaign(campaign_dir, name, cfg)
+
+    cfg, _ = load(opts)
+    mdb = MaterialDB(opts["db"])
+    name = opts["name"]
+    set_id = mdb.add_from_campaign(opts["campaign_dir"], name, cfg)
     click.echo(f"added parameter set {set_id} to {name or cfg.campaign.name} in {mdb.path}")
 
 
@@ -627,59 +689,21 @@ def materials_add(campaign_dir, name, config_path, db):
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
               help="Write to a file instead of stdout.")
 @db_option
-@handle_errors
-def materials_export(name, fmt, set_id, out_file, db):
+@command
+def materials_export(opts):
     """Export a parameter set: a LIGGGHTS include of fix property/global lines, CSV or JSON."""
     from strawcal.materials import MaterialDB
-    text = MaterialDB(db).export(name, fmt, set_id)
+    from strawcal.store import atomic_write_text
+
+    text = MaterialDB(opts["db"], create=False).export(opts["name"], opts["fmt"], opts["set_id"])
+    out_file = opts["out_file"]
     if out_file:
-        Path(out_file).write_text(text)
+        if not Path(out_file).parent.is_dir():
+            raise InputError(f"--out {out_file}: the folder {Path(out_file).parent} does not exist")
+        atomic_write_text(Path(out_file), text)
         click.echo(f"wrote {out_file}")
     else:
         click.echo(text, nl=False)
-
-
-
-
-@main.command()
-@campaign_options
-@click.option("--method", type=click.Choice(["bo"]), default="bo", show_default=True,
-              help="Calibration method (bo: Gaussian-process Bayesian optimisation to the target).")
-@click.option("--factors", default=None, help="Factors, e.g. C,E,G (default: PB's significant, else the config's bo_factors).")
-@click.option("--budget", type=int, default=None, help="Most simulations, verification included (default: config).")
-@click.option("--tolerance-percent", type=float, default=None, help="Stop when a verified mean is this close (default: config, 1 %).")
-@click.option("--target", type=float, default=None, help="Target angle (default: config).")
-@click.option("--max-verify", type=click.IntRange(1, 1000), default=None,
-              help="Most fresh seeds in one verification set (default: config, 8).")
-@handle_errors
-def calibrate(config_path, sets, fidelity, name, jobs, executor, scheduler, backend, retry_failed,
-              quiet, responses, coded, out_dir, method, factors, budget, tolerance_percent, target,
-              max_verify):
-    """Calibrate to the target angle with few simulations (Bayesian optimisation)."""
-    from strawcal.stages.chain import run_bo_stage
-    from strawcal.stages.doe import parse_factors
-
-    if responses:
-        raise ConfigError("calibrate simulates; it does not replay a responses file")
-    with StageRun(config_path, sets, fidelity, name, jobs, executor, scheduler, backend,
-                  retry_failed, quiet, None, out_dir, "bo") as s:
-        summary = run_bo_stage(s.cfg, s.campaign_dir, s.evaluator, out=s.out,
-                               factors=parse_factors(factors), budget=budget,
-                               tolerance_percent=tolerance_percent, target=target,
-                               max_verify=max_verify, log=lambda m: click.echo(m, err=True))
-    v = summary["verification"]
-    state = "verified" if summary["success"] else "NOT verified within tolerance"
-    click.echo(f"{state} after {summary['simulations_used']} simulations: "
-               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "
-                  f"{v['relative_error_percent']:.2f} % "
-                  "from the target) at "
-                  + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
-               + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg"
-                  if v and v.get("ci95_deg") else "")
-               + f"; noise sd {summary['noise']['gp_white_noise_sd_deg']:.2f} deg. Outputs in {s.out}/")
-    if not summary["success"]:
-        sys.exit(3)
-
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -9,7 +9,9 @@ from strawcal_cli.main import main
 from strawcal.analysis.models import fit_rsm, pb_anova
 from strawcal.design.doe import central_composite, plackett_burman, steepest_ascent_path
 from strawcal.errors import AnalysisError, InputError
-from strawcal.stages.doe import run_ccd, run_pb, run_steepest
+from strawcal.stages.ccd import run_ccd
+from strawcal.stages.pb import run_pb
+from strawcal.stages.steepest import run_steepest
 
 
 def test_pb_replay_reproduces_table7(config, paper, tmp_path):
@@ -28,7 +30,7 @@ def test_pb_replay_reproduces_table7(config, paper, tmp_path):
         assert a.loc[code, "sum_sq"] == pytest.approx(ss, abs=0.006)
         assert a.loc[code, "F"] == pytest.approx(f, abs=0.006)
         assert a.loc[code, "p"] == pytest.approx(p, abs=0.00006)
-    assert s["significant"] == ["C", "G", "E"]  # the paper's ranking 1, 2, 3
+    assert s.significant == ["C", "G", "E"]  # the paper's ranking 1, 2, 3
     assert (tmp_path / "pareto.png").stat().st_size > 1000
 
 
@@ -51,19 +53,19 @@ def test_ccd_replay_reproduces_table11_and_section33(config, paper, tmp_path):
     assert a.loc["Cor Total", "sum_sq"] == pytest.approx(31.82, abs=0.006)
     assert a.loc["CE", "p"] == pytest.approx(0.0074, abs=0.00006)
     assert a.loc["G", "p"] == pytest.approx(0.5995, abs=0.00006)
-    assert s["r2"] == pytest.approx(0.9780, abs=0.00005)
-    assert s["adj_r2"] == pytest.approx(0.9628, abs=0.00005)
-    assert s["pred_r2"] == pytest.approx(0.9295, abs=0.00005)
-    assert s["cv_percent"] == pytest.approx(0.555, abs=0.0005)
-    assert s["adeq_precision"] == pytest.approx(27.3389, abs=0.00005)
-    c = s["coefficients_coded"]
+    assert s.r2 == pytest.approx(0.9780, abs=0.00005)
+    assert s.adj_r2 == pytest.approx(0.9628, abs=0.00005)
+    assert s.pred_r2 == pytest.approx(0.9295, abs=0.00005)
+    assert s.cv_percent == pytest.approx(0.555, abs=0.0005)
+    assert s.adeq_precision == pytest.approx(27.3389, abs=0.00005)
+    c = s.coefficients_coded
     # the regression formula of section 3.3
     for term, v in {"Intercept": 42.10, "C": 0.5169, "E": 1.04, "G": 0.0338, "CE": -0.26,
                     "CG": 0.6925, "EG": -0.7925, "C^2": 0.0218, "E^2": -0.0719, "G^2": -0.452}.items():
         assert c[term] == pytest.approx(v, abs=0.005 if abs(v) > 1 else 0.00051)
-    opt = s["optimum"]
-    assert opt["reachable"] and opt["predicted_angle_deg"] == pytest.approx(42.3, abs=0.01)
-    lo, hi = opt["best"]["prediction_interval_95"]
+    opt = s.optimum
+    assert opt.reachable and opt.predicted_angle_deg == pytest.approx(42.3, abs=0.01)
+    lo, hi = opt.details["best"]["prediction_interval_95"]
     assert lo < 42.3 < hi
     for name in ("perturbation", "predicted_vs_actual", "surface_CE", "surface_CG", "surface_EG"):
         assert (tmp_path / f"{name}.png").is_file()
@@ -71,9 +73,9 @@ def test_ccd_replay_reproduces_table11_and_section33(config, paper, tmp_path):
 
 def test_steepest_replay_picks_step_2_and_the_papers_ccd_region(config, paper, tmp_path):
     s = run_steepest(config, tmp_path, factors=["C", "E", "G"], responses=paper / "table8_steepest_ascent.csv")
-    assert s["best_step"] == 2
-    assert s["best_relative_error_percent"] == pytest.approx(1.89, abs=0.005)
-    reg = s["ccd_region"]
+    assert s.best_step == 2
+    assert s.best_relative_error_percent == pytest.approx(1.89, abs=0.005)
+    reg = s.ccd_region
     # Table 9: +-1 at 0.155/0.185, 0.44/0.46, 0.02/0.04
     assert reg["C"]["center"] == pytest.approx(0.17) and reg["C"]["half_range"] == pytest.approx(0.015)
     assert reg["E"]["half_range"] == pytest.approx(0.01) and reg["G"]["half_range"] == pytest.approx(0.01)
@@ -125,7 +127,7 @@ def test_bad_responses_files(config, paper, tmp_path):
         run_ccd(config, tmp_path / "o", responses=bad, factors=["C", "E", "G"])
     few = tmp_path / "few.csv"
     pd.read_csv(paper / "table10_ccd.csv").head(8).to_csv(few, index=False)
-    with pytest.raises(AnalysisError, match="too few|singular|gave an angle"):
+    with pytest.raises(AnalysisError, match="needs at least 11 runs with an angle, but the data hold 8"):
         run_ccd(config, tmp_path / "o", responses=few, coded=True, factors=["C", "E", "G"])
     const = tmp_path / "const.csv"
     d = pd.read_csv(paper / "table6_pb.csv")
@@ -147,8 +149,8 @@ def test_failed_runs_are_dropped_and_named(config, paper, tmp_path):
     f = tmp_path / "nan.csv"
     d.to_csv(f, index=False)
     s = run_ccd(config, tmp_path / "o", responses=f, coded=True, factors=["C", "E", "G"])
-    assert s["n_used"] == 21
-    assert s["dropped"] == ["line 4: empty angle", "line 9: empty angle"]
+    assert s.n_used == 21
+    assert s.dropped == ["line 4: empty angle", "line 9: empty angle"]
 
 
 def test_cli_replay_and_error_exit_codes(paper, tmp_path):
@@ -175,7 +177,7 @@ def test_cli_replay_and_error_exit_codes(paper, tmp_path):
 
 
 def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):
-    from strawcal.stages.doe import feasible_region
+    from strawcal.stages.ccd import feasible_region
 
     region, notes = feasible_region(config, {"G": {"center": 0.01, "half_range": 0.01},
                                              "C": {"center": 0.17, "half_range": 0.015}}, 1.68179)
@@ -190,7 +192,7 @@ def test_ccd_warns_when_noise_dominates(config, paper, tmp_path):
     f = tmp_path / "noise.csv"
     d.to_csv(f, index=False)
     s = run_ccd(config, tmp_path / "o", responses=f, coded=True, factors=["C", "E", "G"])
-    assert any("not significant" in w for w in s["warnings"])
+    assert any("not significant" in w for w in s.warnings)
     good = run_ccd(config, tmp_path / "g", responses=paper / "table10_ccd.csv", coded=True,
                    factors=["C", "E", "G"])
-    assert good["warnings"] == []
+    assert good.warnings == []

@@ -15,7 +15,7 @@ from strawcal_cli.main import main
 
 from strawcal.campaign import CampaignLock, Evaluator
 from strawcal.errors import CampaignLockedError
-from strawcal.stages.doe import run_pb
+from strawcal.stages.pb import run_pb
 from tests.backends import calls
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +29,7 @@ def test_rerun_reuses_finished_runs(config, tmp_path, monkeypatch):
     assert len(calls(log)) == 12
     s2 = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
     assert len(calls(log)) == 12  # nothing run twice
-    assert s1["effects"] == s2["effects"]
+    assert s1.effects == s2.effects
 
 
 def test_failures_are_recorded_and_dropped(config, tmp_path):
@@ -93,7 +93,7 @@ def test_dask_local_cluster_runs_a_stage(config, tmp_path):
     ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:counting",
                    executor="dask", jobs=2)
     s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
-    assert s["n_used"] == 12
+    assert s.n_used == 12
 
 
 def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
@@ -103,7 +103,7 @@ def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     rep = (tmp_path / "runs/s/report/report.md").read_text()
     assert "Calibrated parameter set" in rep and "fresh seeds give" in rep and "| calibrated |" in rep
-    assert "Density mode `bulk-matched`" in rep and "45.82 kg/m3" in rep
+    assert "Density mode bulk-matched" in rep and "45.82 kg/m3" in rep
     assert (tmp_path / "runs/s/report/report.html").is_file()
     v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
     assert abs(v["mean_angle_deg"] - 42.3) < 1.0
@@ -132,18 +132,18 @@ def test_screening_narrows_the_factor_that_makes_columns_stand(config, tmp_path)
     """A backend whose column 'stands' at high surface energy: PB halves G's range and redoes."""
     import json as _json
 
-    from strawcal.stages.doe import run_steepest
+    from strawcal.stages.steepest import run_steepest
 
     ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:standing_at_high_g", jobs=2)
     s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
-    assert s["narrowed"][0]["factor"] == "G"
-    assert s["narrowed"][0]["to"] == [0.01, 0.06]
-    assert s["factors"]["G"]["high"] == 0.06 and s["n_used"] == 12
+    assert s.narrowed[0]["factor"] == "G"
+    assert s.narrowed[0]["to"] == [0.01, 0.06]
+    assert s.factors["G"]["high"] == 0.06 and s.n_used == 12
     assert (tmp_path / "c" / "pb" / "results_round1.csv").is_file()
     st = run_steepest(config, tmp_path / "c" / "steepest", pb_dir=tmp_path / "c" / "pb",
                       factors=["C", "G"], evaluator=ev)
     steps = _json.loads((tmp_path / "c" / "steepest" / "summary.json").read_text())["steps"]
-    assert max(r["G"] for r in steps) <= 0.06 + 1e-12 and st["best_step"] >= 1
+    assert max(r["G"] for r in steps) <= 0.06 + 1e-12 and st.best_step >= 1
 
 
 def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
@@ -151,12 +151,12 @@ def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
 
     ev = Evaluator(config, tmp_path / "c", backend="python:strawcal.standin:paper_response", jobs=2)
     s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=30)
-    assert s["success"] and s["simulations_used"] <= 30
-    v = s["verification"]
+    assert s.success and s.simulations_used <= 30
+    v = s.verification
     assert abs(v["mean_angle_deg"] - 42.3) <= 0.423 and v["n"] >= 3
     # the stand-in's noise is 0.25 deg: the GP's estimate must be of that order
-    assert 0.05 < s["noise"]["gp_white_noise_sd_deg"] < 0.8
-    ident = s["identifiability"]
+    assert 0.05 < s.noise["gp_white_noise_sd_deg"] < 0.8
+    ident = s.identifiability
     assert ident["reachable"] and ident["n_samples"] > 10
     assert (tmp_path / "c" / "bo" / "history.csv").is_file()
     assert (tmp_path / "c" / "bo" / "target_surface.png").is_file()
@@ -174,13 +174,13 @@ def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tm
     said = []
     s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "G"], budget=26, max_verify=10,
                log=said.append)
-    design = s["verification_design"]
+    design = s.verification_design
     assert design["seeds_needed"] > 50 and design["max_verify"] == 10
     assert design["resolvable_deg"] == pytest.approx(1.5 * design["noise_sd_deg"] / 10**0.5)
     assert 2.5 < design["noise_sd_deg"] < 8.0
     assert any("needs about" in m and "bo_max_verify" in m for m in said)
-    v = s["verification"]
-    assert v is not None and 5 <= v["n"] <= 10 and s["simulations_used"] == 26
+    v = s.verification
+    assert v is not None and 5 <= v["n"] <= 10 and s.simulations_used == 26
     h = pd.read_csv(tmp_path / "c" / "bo" / "history.csv")
     assert h["seed"].is_unique  # every verification seed is fresh
     lo, hi = v["ci95_deg"]
@@ -189,8 +189,8 @@ def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tm
     # the true surface is G = 0.0587 for every C: the verified G must be near it
     g = v["parameters"]["jkr_surface_energy"]
     assert abs(35.0 + 150.0 * (g - 0.01) - 42.3) < 4.0
-    assert len(s["attempts"]) >= 1 and s["attempts"][-1] == v
-    span = s["identifiability"]["span_percent"]  # G is pinned, C (no effect) is free
+    assert len(s.attempts) >= 1 and s.attempts[-1] == v
+    span = s.identifiability["span_percent"]  # G is pinned, C (no effect) is free
     assert span["jkr_surface_energy"] < 30 and span["rolling_friction_straw_straw"] > 80
 
 
@@ -199,12 +199,12 @@ def test_bo_reports_an_unreachable_target(config, tmp_path):
 
     ev = Evaluator(config, tmp_path / "c", backend="python:strawcal.standin:paper_response", jobs=2)
     s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=14, target=80.0)
-    assert not s["success"] and s["simulations_used"] == 14
-    assert s["identifiability"]["reachable"] is False
+    assert not s.success and s.simulations_used == 14
+    assert s.identifiability["reachable"] is False
 
 
 def test_report_lists_failed_runs_and_retry_failed_reruns_only_them(config, tmp_path, monkeypatch):
-    from strawcal.stages.chain import write_report
+    from strawcal.report import write_report
 
     log = tmp_path / "calls.txt"
     monkeypatch.setenv("STRAWCAL_TEST_CALLS", str(log))
@@ -222,7 +222,7 @@ def test_report_lists_failed_runs_and_retry_failed_reruns_only_them(config, tmp_
     ev_retry = Evaluator(config, tmp_path / "c", backend="python:tests.backends:flaky_then_counting",
                          jobs=2, retry_failed=True)
     s = run_pb(config, tmp_path / "c" / "pb", evaluator=ev_retry)
-    assert len(calls(log)) == n_before + 6 and s["n_used"] == 12
+    assert len(calls(log)) == n_before + 6 and s.n_used == 12
     kept = [json.loads(p.read_text()) for p in
             (tmp_path / "c" / "runs" / "failed-attempts").glob("*/1/result.json")]
     assert len(kept) == 6 and all("simulated crash" in r["reason"] for r in kept)
@@ -327,16 +327,17 @@ def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tm
 def test_one_significant_factor_still_gives_a_response_surface(config, tmp_path):
     """PB finds G alone: steepest ascent takes the next largest effect too, so the CCD has the
     two factors a response surface needs (and says why)."""
-    from strawcal.stages.doe import run_ccd, run_steepest
+    from strawcal.stages.ccd import run_ccd
+    from strawcal.stages.steepest import run_steepest
 
     ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:g_only", jobs=2)
     pb = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
-    assert pb["significant"] == ["G"]
+    assert pb.significant == ["G"]
     st = run_steepest(config, tmp_path / "c" / "steepest", pb_dir=tmp_path / "c" / "pb", evaluator=ev)
-    assert "a response surface needs 2 factors" in st["factor_choice"]
-    assert set(st["ccd_region"]) == {"G", pb["ranking"][1]}
+    assert "a response surface needs 2 factors" in st.factor_choice
+    assert set(st.ccd_region) == {"G", pb.ranking[1]}
     ccd = run_ccd(config, tmp_path / "c" / "ccd", steepest_dir=tmp_path / "c" / "steepest", evaluator=ev)
-    assert ccd["n_used"] == 4 + 4 + config.campaign.ccd_center_points
+    assert ccd.n_used == 4 + 4 + config.campaign.ccd_center_points
 
 
 def test_two_density_matches_at_once_run_the_fills_once(tmp_path, monkeypatch):

@@ -126,11 +126,12 @@ def _fake_campaign(tmp_path):
     (run / "result.json").write_text(json.dumps({
         "status": "ok", "parameters": params, "fidelity": "quick", "angle_method": "image",
         "liggghts_version": "LIGGGHTS-PUBLIC 3.8.0", "cohesion": {"text": "sjkr pull-off", "similarity_scale": 0.7}}))
+    from strawcal.stages.artifacts import RunStatus, VerifyRun, VerifySummary
     (camp / "verify").mkdir()
-    (camp / "verify" / "summary.json").write_text(json.dumps({
-        "parameters": {"jkr_surface_energy": 0.03}, "target_angle_deg": 42.3, "mean_angle_deg": 42.1,
-        "sd_angle_deg": 0.5, "relative_error_percent": 0.47, "n_ok": 1, "model": "rsm",
-        "runs": [{"status": "ok", "run_dir": str(run), "seed": 1}]}))
+    VerifySummary(source=str(camp / "ccd"), model="rsm", parameters={"jkr_surface_energy": 0.03},
+                  seeds=[1], target_angle_deg=42.3, predicted_angle_deg=42.3,
+                  runs=[VerifyRun(1, RunStatus.OK, 42.1, "", str(run))], n_ok=1, mean_angle_deg=42.1,
+                  sd_angle_deg=0.5, relative_error_percent=0.47).write(camp / "verify")
     return camp
 
 

@@ -147,9 +147,9 @@ def test_shared_packings_fill_each_seed_once_and_resume(liggghts, config, tmp_pa
                     shared_packings=False).evaluate(pts[:1], [1], "o")
     assert own[0]["packing_id"] is None and own[0]["run_id"] != res[0]["run_id"]
     # the report states the mode, the particle density and what the fills weighed
-    from strawcal.stages.chain import write_report
+    from strawcal.report import write_report
     md = write_report(config, tmp_path / "c").read_text()
-    assert "Density mode `bulk-matched`" in md and "runs with" in md and "filled at" in md
+    assert "Density mode bulk-matched" in md and "runs with" in md and "filled at" in md
     assert "4 of 5 runs started from 2 shared packings" in md
 
 

@@ -56,25 +56,27 @@ def test_stratified_split_is_17_3_3_by_point_type(paper):
 def test_paper_ccd_replay(config, paper, tmp_path):
     s = run_pso_bp(config, tmp_path, responses=paper / "table10_ccd.csv", factors=["C", "E", "G"])
     for k in ("train", "validation", "test", "all"):
-        assert set(s["metrics"][k]) >= {"r", "mse"}
-    assert s["metrics"]["all"]["r"] > 0.95
-    cv = s["cross_validation"]
+        assert set(s.metrics[k]) >= {"r", "mse"}
+    assert s.metrics["all"]["r"] > 0.95
+    cv = s.cross_validation
     assert set(cv) == {"rsm", "pso_bp", "gp"} and all("loo_rmse" in v for v in cv.values())
     # the quadratic's LOO RMSE equals sqrt(PRESS/n) of the CCD fit (pred R2 0.9295)
     assert cv["rsm"]["loo_q2"] == pytest.approx(0.9295, abs=0.0001)
-    rec = s["recommended_model"]
-    assert cv[rec]["loo_rmse"] == min(v["loo_rmse"] for v in cv.values())
-    opt = s["optimum"]
-    assert opt["model"] == rec
-    assert abs(opt["predicted_by_models"][rec] - 42.3) < 0.1
-    assert set(opt["parameters"]) == {"rolling_friction_straw_straw", "static_friction_straw_steel",
+    rec = s.recommended_model
+    best = min(cv, key=lambda m: cv[m]["loss"])  # the one-SE rule: within one SE of the best
+    assert cv[rec]["loss"] <= cv[best]["loss"] + cv[best]["loss_se"]
+    assert "one-standard-error" in s.recommendation_rule
+    opt = s.optimum
+    assert opt.model == rec
+    assert abs(opt.details["predicted_by_models"][rec] - 42.3) < 0.1
+    assert set(opt.parameters) == {"rolling_friction_straw_straw", "static_friction_straw_steel",
                                       "jkr_surface_energy"}
     for f in ("mse_epochs.png", "regression.png", "pso_fitness.png", "predicted_vs_actual.png", "model.pt"):
         assert (tmp_path / f).is_file()
     m = load_bp(tmp_path / "model.pt")
-    p = s["optimum_pso_bp"]["parameters"]
+    p = s.optimum_pso_bp.parameters
     assert m.predict(np.array([[p[n] for n in m.names]]))[0] == pytest.approx(
-        s["optimum_pso_bp"]["predicted_angle_deg"], abs=1e-9)
+        s.optimum_pso_bp.predicted_angle_deg, abs=1e-9)
 
 
 def test_fixed_seed_reproduces_in_another_process(paper, tmp_path):
@@ -82,7 +84,7 @@ def test_fixed_seed_reproduces_in_another_process(paper, tmp_path):
             "from strawcal.stages.psobp import run_pso_bp;"
             f"s = run_pso_bp(load_config(), Path({str(tmp_path)!r}) / 'p', responses=Path({str(paper / 'table10_ccd.csv')!r}),"
             " factors=['C','E','G'], seed=11);"
-            "print(json.dumps([s['metrics'], s['optimum_pso_bp']['parameters']]))")
+            "print(json.dumps([s.metrics, s.optimum_pso_bp.parameters]))")
     a = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     w1 = load_bp(tmp_path / "p" / "model.pt").theta
     b = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
@@ -108,19 +110,19 @@ def test_bad_inputs(config, paper, tmp_path):
     nan = tmp_path / "nan.csv"
     d.assign(angle=d["angle"].where(d.index != 3)).to_csv(nan, index=False)
     s = run_pso_bp(config, tmp_path / "d", responses=nan, factors=["C", "E", "G"])
-    assert s["n_runs"] == 22 and s["dropped"] == ["line 5"]
+    assert s.n_runs == 22 and s.dropped == ["line 5"]
 
 
 def test_cli_pso_bp_and_predict(paper, tmp_path):
     r = CliRunner().invoke(main, ["pso-bp", "--responses", str(paper / "table10_ccd.csv"),
-                                  "--factors", "C,E,G", "--out", str(tmp_path)])
+                                  "--factors", "C,E,G", "--out", str(tmp_path / "p")])
     assert r.exit_code == 0, r.output
     assert "recommended" in r.output
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((tmp_path / "p" / "summary.json").read_text())
     assert summary["recommended_model"] in ("rsm", "pso_bp", "gp")
-    r = CliRunner().invoke(main, ["predict", str(tmp_path / "model.pt"), "C=0.17", "E=0.45", "G=0.03"])
+    r = CliRunner().invoke(main, ["predict", str(tmp_path / "p" / "model.pt"), "C=0.17", "E=0.45", "G=0.03"])
     assert r.exit_code == 0 and "deg" in r.output
-    r = CliRunner().invoke(main, ["predict", str(tmp_path / "model.pt"), "C=0.17"])
+    r = CliRunner().invoke(main, ["predict", str(tmp_path / "p" / "model.pt"), "C=0.17"])
     assert r.exit_code == 2 and "give a value for" in r.output
     r = CliRunner().invoke(main, ["pso-bp", "--responses", str(paper / "table10_ccd.csv"),
                                   "--factors", "C,E,G", "--target", "80", "--out", str(tmp_path / "x")])

@@ -1,22 +1,19 @@
-"""The run store and the evaluator that stages use to get responses.
+"""The evaluator that stages use to get responses, over the run store (``strawcal.store``).
 
 A campaign lives in ``runs/<campaign>/``. Each simulation has the folder
 ``runs/<campaign>/runs/<run_id>/`` where ``run_id`` hashes its resolved inputs; a run is
 finished when its ``result.json`` exists (written atomically as the last step). Rerunning
 a stage reuses finished runs, reruns folders left without a result (a killed run), and
-retries failed runs only with ``retry_failed``. One process at a time holds the campaign's
-lock file.
+retries failed runs only with ``retry_failed`` (the failed attempt is kept).
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import importlib
 import json
 import math
 import os
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,43 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from .config import Config
-from .errors import CampaignLockedError, ConfigError
+from .errors import ConfigError
 from .executors import make_executor
 from .simulate import RESULT_NAME, RunResult, execute_run, prepare_run
-from .store import atomic_write_json
-
-FINISHED_OK = ("ok", "standing")
-
-
-class CampaignLock:
-    """An exclusive, non-blocking flock on ``<campaign>/.lock``."""
-
-    def __init__(self, campaign_dir: Path):
-        self.path = Path(campaign_dir) / ".lock"
-        self._fh = None
-
-    def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "a+")
-        try:
-            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._fh.seek(0)
-            holder = self._fh.read().strip() or "another process"
-            self._fh.close()
-            raise CampaignLockedError(
-                f"campaign {str(self.path.parent)!r} is in use by {holder}; wait for it to finish "
-                "or stop it (finished runs are kept either way)") from None
-        self._fh.seek(0)
-        self._fh.truncate()
-        self._fh.write(f"pid {os.getpid()}\n")
-        self._fh.flush()
-        return self
-
-    def __exit__(self, *exc):
-        if self._fh:
-            fcntl.flock(self._fh, fcntl.LOCK_UN)
-            self._fh.close()
+from .store import FINISHED_OK, CampaignLock, atomic_write_json, clear_run_dir, read_result  # noqa: F401
 
 
 @dataclass
@@ -99,9 +63,6 @@ def load_backend(spec: str) -> Callable[[dict[str, float], int], float]:
     return fn
 
 
-FAILED_ATTEMPTS = "failed-attempts"  # <store>/failed-attempts/<run_id>/<k>/: retried failures
-
-
 @dataclass
 class Task:
     """One unit of work handed to an executor (picklable for Dask)."""
@@ -123,16 +84,7 @@ class Task:
 def run_task(task: Task) -> dict[str, Any]:
     """Execute one task into its run directory and return result.json's content."""
     out = Path(task.run_dir)
-    if out.exists():
-        if (out / RESULT_NAME).is_file():  # a recorded failure, retried: keep its evidence
-            keep = out.parent / FAILED_ATTEMPTS / out.name
-            k = 1
-            while (keep / str(k)).exists():
-                k += 1
-            keep.mkdir(parents=True, exist_ok=True)
-            out.rename(keep / str(k))
-        else:
-            shutil.rmtree(out)  # an unfinished folder from a killed run
+    clear_run_dir(out)
     out.mkdir(parents=True)
     if task.backend == "liggghts":
         from .deck import RunSpec
@@ -238,7 +190,7 @@ class Evaluator:
             packing = packings.get(s)
             params, run_id, version = self._ids(p, s, packing["run_id"] if packing else None)
             run_dir = runs_dir / run_id
-            done = _read_result(run_dir)
+            done = read_result(run_dir)
             if done is not None and (done["status"] in FINISHED_OK or not self.retry_failed):
                 results[i] = done
                 prog.done += 1
@@ -268,7 +220,7 @@ class Evaluator:
         todo: list[tuple[int, Task]] = []
         for s in seeds:
             spec, pid, version = prepare_run(cfg, {}, s, self.fidelity, phase="pack")
-            done = _read_result(home / pid)
+            done = read_result(home / pid)
             if done is not None and (done["status"] == "ok" or not self.retry_failed):
                 out[s] = done
                 continue
@@ -310,13 +262,3 @@ def _failed_by_packing(run_dir: Path, run_id: str, params: dict[str, float], see
     data = res.to_json()
     atomic_write_json(run_dir / RESULT_NAME, data)
     return data
-
-
-def _read_result(run_dir: Path) -> dict | None:
-    path = run_dir / RESULT_NAME
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # torn or foreign file: the run is redone

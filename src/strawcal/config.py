@@ -226,6 +226,8 @@ class Config:
     # set by strawcal.density.resolve_density: the fidelity whose matched particle density
     # straw.density_kg_m3 now holds ("" while a bulk-matched density is unresolved)
     density_matched_for: str = ""
+    # the resolved TOML document (base and changes merged, overrides applied)
+    document: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def fidelity(self, name: str) -> Fidelity:
         """Return the named fidelity profile or raise ConfigError listing the known ones."""
@@ -347,6 +349,10 @@ def _parse_space(table: Any) -> tuple[ParameterSpace, frozenset[str]]:
         lo_hi = ParameterSpace.KNOWN[name][2]
         vals = {k: _check_value(f"parameters.{name}.{k}", spec[k], _num(*lo_hi))
                 for k in ("low", "high", "default")}
+        if vals["low"] < vals["high"] and not vals["low"] <= vals["default"] <= vals["high"]:
+            raise ConfigError(f"parameters.{name}.default = {vals['default']:g} lies outside its design "
+                              f"range [{vals['low']:g}, {vals['high']:g}]; the default must lie within "
+                              "[low, high]. Move the default or widen the range.")
         if "measured" in spec:
             if _check_value(f"parameters.{name}.measured", spec["measured"], _bool()):
                 measured.add(code)
@@ -433,27 +439,127 @@ def default_config_text() -> str:
     return resources.files("strawcal.configs").joinpath(DEFAULT_CONFIG_NAME).read_text()
 
 
+def _read_toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source} is not valid TOML: {exc}. Fix the syntax.") from None
+
+
+def merge_documents(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
+    """``changes`` on top of ``base``: tables merge key by key, anything else replaces.
+
+    >>> merge_documents({"a": {"x": 1, "y": 2}, "l": [1]}, {"a": {"y": 3}, "l": [2]})
+    {'a': {'x': 1, 'y': 3}, 'l': [2]}
+    """
+    out = dict(base)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_documents(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def resolve_document(path: str | Path | None, _seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], str]:
+    """The TOML document a config file stands for, and its source description.
+
+    A config holds only what it changes: its top-level ``base`` names what it changes,
+    ``"embedded"`` (the default: the embedded wheat straw), another config file (relative
+    to this one; it may name its own base) or ``"none"`` (a complete config on its own).
+    """
+    if path is None:
+        return _read_toml(default_config_text(), "<embedded>"), f"<embedded {DEFAULT_CONFIG_NAME}>"
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} does not exist; pass an existing TOML file"
+                          " (or omit --config for the embedded wheat-straw default).")
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise ConfigError(f"config file {str(p)!r} cannot be read: {exc.strerror}.") from None
+    data = _read_toml(text, str(p))
+    base = data.pop("base", "embedded")
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(f"{p}: base = {base!r} must be \"embedded\", \"none\" or the path of "
+                          "another config file.")
+    if base == "none":
+        return data, str(p)
+    if base == "embedded":
+        doc, src = resolve_document(None)
+    else:
+        bp = (p.parent / base).resolve()
+        if bp in _seen or bp == p.resolve():
+            raise ConfigError(f"{p}: base = {base!r} makes a cycle of configs "
+                              f"({' -> '.join(str(s) for s in (*_seen, p.resolve(), bp))}); "
+                              "end the chain with base = \"embedded\" or \"none\".")
+        doc, src = resolve_document(bp, (*_seen, p.resolve()))
+    return merge_documents(doc, data), f"{p} (on {src})"
+
+
 def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
     """Load a TOML config (the embedded wheat-straw default when ``path`` is None).
 
+    A file holds only what it changes on top of its ``base`` (``resolve_document``).
     ``overrides`` maps dotted keys (``apparatus.lift_speed_m_s``) to values and is applied
     before validation, so an override obeys the same rules as the file.
     """
-    if path is None:
-        text, source = default_config_text(), f"<embedded {DEFAULT_CONFIG_NAME}>"
-    else:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"config file {str(p)!r} does not exist; pass an existing TOML file"
-                              " (or omit --config for the embedded wheat-straw default).")
-        text, source = p.read_text(encoding="utf-8", errors="replace"), str(p)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source} is not valid TOML: {exc}. Fix the syntax.") from None
+    data, source = resolve_document(path)
     for dotted, value in (overrides or {}).items():
         _apply_override(data, dotted, value)
-    return parse_config(data, source)
+    return dataclasses.replace(parse_config(data, source), document=data)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise ConfigError(f"cannot write {v!r} as TOML")
+
+
+def document_to_toml(doc: dict[str, Any], prefix: str = "") -> str:
+    """A config document as TOML text (scalars, arrays, tables and arrays of tables: what a
+    strawcal config holds). Written here because no TOML writer is among the dependencies;
+    the round trip through ``tomllib`` is tested.
+
+    >>> print(document_to_toml({"campaign": {"seed": 1}, "p": {"q": {"low": 0.5}}}), end="")
+    [campaign]
+    seed = 1
+    <BLANKLINE>
+    [p.q]
+    low = 0.5
+    """
+    lines = []
+    scalars = {k: v for k, v in doc.items() if not isinstance(v, dict)
+               and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))}
+    for k, v in scalars.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in doc.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            inner = {kk: vv for kk, vv in v.items() if not isinstance(vv, dict)}
+            if inner or not v:
+                lines.append(f"\n[{name}]")
+                lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in inner.items()
+                             if not (isinstance(vv, list) and vv and all(isinstance(x, dict) for x in vv)))
+            for kk, vv in v.items():
+                if isinstance(vv, list) and vv and all(isinstance(x, dict) for x in vv):
+                    for item in vv:
+                        lines.append(f"\n[[{name}.{kk}]]")
+                        lines.extend(f"{a} = {_toml_value(b)}" for a, b in item.items())
+            sub = {kk: vv for kk, vv in v.items() if isinstance(vv, dict)}
+            if sub:
+                lines.append("\n" + document_to_toml(sub, f"{name}.").rstrip("\n"))
+        elif k not in scalars:
+            for item in v:
+                lines.append(f"\n[[{name}]]")
+                lines.extend(f"{a} = {_toml_value(b)}" for a, b in item.items())
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def _apply_override(data: dict[str, Any], dotted: str, value: Any) -> None:
@@ -475,3 +581,25 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text  # left as a string; validation rejects it where a number is required
+
+
+def split_sets(values: tuple[str, ...] | list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split ``--set NAME=VALUE`` items into contact parameters (by name or code) and dotted
+    config keys; anything else is an error with a suggestion."""
+    params, overrides = {}, {}
+    known = set(ParameterSpace.KNOWN) | {c for c, _, _ in ParameterSpace.KNOWN.values()}
+    for item in values:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r} must look like NAME=VALUE, e.g. --set G=0.03")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        value = parse_value(raw.strip())
+        if key in known:
+            params[key] = value
+        elif "." in key:
+            overrides[key] = value
+        else:
+            raise ConfigError(f"--set {key}: unknown parameter{_did_you_mean(key, sorted(known))}; use a "
+                              "contact parameter (A-G or its name) or a dotted config key like "
+                              "apparatus.lift_speed_m_s")
+    return params, overrides

@@ -213,3 +213,48 @@ def values_for_config(summaries: list[Summary]) -> dict[tuple[str, str], float]:
         if s.quantity in CONFIG_TARGETS and math.isfinite(s.mean):
             out[CONFIG_TARGETS[s.quantity]] = s.mean
     return out
+
+
+def write_into_config(path: str | Path, summaries: list[Summary]) -> dict[tuple[str, str], float]:
+    """Write the measured config values into the config file at ``path`` (other lines kept).
+
+    The edited text must still load as a config (so a measured value outside its parameter's
+    design range is refused with that rule's message, and nothing is written); the file is
+    replaced atomically. Returns what was written.
+    """
+    from .config import load_config
+    from .errors import ConfigError
+    from .store import atomic_write_text
+
+    target = Path(path)
+    if not target.is_file():
+        raise ConfigError(f"--into {path}: no such config file (a config may hold only what it "
+                          "changes: create one with a [campaign] section, or copy the default with "
+                          "`strawcal config > my.toml`)")
+    try:
+        text = target.read_text()
+    except OSError as exc:
+        raise ConfigError(f"--into {path}: cannot be read ({exc.strerror})") from None
+    updates = values_for_config(summaries)
+    if not updates:
+        raise ConfigError("none of these measurements is a config value (moisture content is "
+                          "reported only)")
+    for (section, key), value in updates.items():
+        text = set_toml_value(text, section, key, value)
+    check = target.with_name(f".{target.name}.check.toml")
+    try:
+        check.write_text(text)
+        try:
+            load_config(check)
+        except ConfigError as exc:
+            raise ConfigError(f"--into {path}: the measured values would make an invalid config, so "
+                              f"nothing was written: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"--into {path}: its folder is not writable ({exc.strerror})") from None
+    finally:
+        check.unlink(missing_ok=True)
+    try:
+        atomic_write_text(target, text)
+    except OSError as exc:
+        raise ConfigError(f"--into {path}: cannot be written ({exc.strerror})") from None
+    return updates

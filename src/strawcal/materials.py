@@ -70,17 +70,31 @@ def _properties(config: Config) -> dict[str, Any]:
 class MaterialDB:
     """A thin, transactional wrapper around the SQLite file."""
 
-    def __init__(self, path: str | Path | None = None, timeout_s: float = 2.0):
+    def __init__(self, path: str | Path | None = None, timeout_s: float = 2.0, *, create: bool = True):
+        """Open the database; ``create=False`` (reading commands) refuses a path that holds
+        none. A named path's folder must exist: a mistyped folder is an error, not a new
+        database (the default location's folder is made on first use)."""
+        explicit = bool(path) or bool(os.environ.get(ENV_DB))
         self.path = Path(path) if path else default_db_path()
         if self.path.exists() and self.path.is_dir():
             raise InputError(f"material database {self.path} is a directory, not an SQLite file")
-        if self.path.exists() and self.path.stat().st_size > 0:
-            with open(self.path, "rb") as fh:
-                if fh.read(16) != b"SQLite format 3\x00":
-                    raise InputError(f"{self.path} is not an SQLite database; point --db (or "
-                                     f"${ENV_DB}) at a strawcal material database or a new file")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.conn = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        if explicit and not self.path.parent.is_dir():
+            raise InputError(f"material database {self.path}: its folder {self.path.parent} does not "
+                             "exist; fix the path, or create the folder for a new database")
+        if not create and explicit and not self.path.exists():
+            raise InputError(f"no material database at {self.path}; fix --db (or ${ENV_DB}), or "
+                             "store a set first with `strawcal materials add`")
+        try:
+            if self.path.exists() and self.path.stat().st_size > 0:
+                with open(self.path, "rb") as fh:
+                    if fh.read(16) != b"SQLite format 3\x00":
+                        raise InputError(f"{self.path} is not an SQLite database; point --db (or "
+                                         f"${ENV_DB}) at a strawcal material database or a new file")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.conn = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        except (OSError, sqlite3.Error) as exc:
+            raise InputError(f"material database {self.path} cannot be opened: "
+                             f"{getattr(exc, 'strerror', None) or exc}") from None
         try:
             self._write(lambda c: c.executescript("BEGIN IMMEDIATE;" + SCHEMA + "COMMIT;"), script=True)
             if not self.conn.execute("SELECT 1 FROM materials WHERE name = 'wheat_straw'").fetchone():
@@ -143,23 +157,27 @@ class MaterialDB:
                           config: Config | None = None) -> int:
         """Store a campaign's verified parameter set (creating the material if needed)."""
         d = Path(campaign_dir)
-        vpath = d / "verify" / "summary.json"
-        if not vpath.is_file():
+        from .stages.artifacts import RunStatus, VerifySummary
+
+        if not VerifySummary.exists(d / "verify"):
             raise InputError(f"{d} has no verify/summary.json: finish the campaign (strawcal verify) first")
-        v = json.loads(vpath.read_text())
-        if "mean_angle_deg" not in v:
-            raise InputError(f"{vpath}: no verification run gave an angle; nothing to store")
-        ok = [r for r in v["runs"] if r["status"] == "ok" and r.get("run_dir")]
-        result_file = Path(ok[0]["run_dir"]) / "result.json" if ok else None
-        run = json.loads(result_file.read_text()) if result_file and result_file.is_file() else {}
-        params = run.get("parameters") or v["parameters"]
+        v = VerifySummary.read(d / "verify")
+        if v.mean_angle_deg is None:
+            raise InputError(f"{d / 'verify'}: no verification run gave an angle; nothing to store")
+        ok = [r for r in v.runs if r.status == RunStatus.OK and r.run_dir]
+        result_file = Path(ok[0].run_dir) / "result.json" if ok else None
+        try:
+            run = json.loads(result_file.read_text()) if result_file and result_file.is_file() else {}
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"{result_file} cannot be read ({exc}); rerun `strawcal verify`") from None
+        params = run.get("parameters") or v.parameters
         config = config or load_config()
         material = name or config.campaign.name
         prov = {"campaign": str(d.resolve()), "fidelity": run.get("fidelity"),
-                "angle_method": run.get("angle_method"), "target_angle_deg": v["target_angle_deg"],
-                "verified_mean_deg": v["mean_angle_deg"], "verified_sd_deg": v.get("sd_angle_deg"),
-                "relative_error_percent": v.get("relative_error_percent"), "n_seeds": v["n_ok"],
-                "liggghts_version": run.get("liggghts_version"), "model": v.get("model"),
+                "angle_method": run.get("angle_method"), "target_angle_deg": v.target_angle_deg,
+                "verified_mean_deg": v.mean_angle_deg, "verified_sd_deg": v.sd_angle_deg,
+                "relative_error_percent": v.relative_error_percent, "n_seeds": v.n_ok,
+                "liggghts_version": run.get("liggghts_version"), "model": v.model,
                 "conversion": (run.get("cohesion") or {}).get("text", CONVERSION_TEXT),
                 "cohesion_similarity_scale": (run.get("cohesion") or {}).get("similarity_scale"),
                 # a calibrated set belongs to the particle density it was calibrated with

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from .errors import InputError, MeasurementError
+from .store import atomic_write_bytes
 
 
 @dataclass(frozen=True)
@@ -165,7 +166,8 @@ def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = 
                              f"{gray.shape[1]}x{gray.shape[0]} image")
         gray = gray[y:y + h, x:x + w]
     if gray.shape[0] < 16 or gray.shape[1] < 16:
-        raise MeasurementError(f"image region {gray.shape[1]}x{gray.shape[0]} px is too small")
+        raise MeasurementError(f"image region {gray.shape[1]}x{gray.shape[0]} px is too small: the "
+                               "profile extractor needs at least 16x16 px; use a larger image or --roi")
     if int(gray.max()) - int(gray.min()) < 10:
         raise MeasurementError("the image is (nearly) uniform: there is no pile to measure")
     if reference_mm is not None:
@@ -294,4 +296,10 @@ def write_png(path: str | Path, img: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", img)
     if not ok:  # pragma: no cover
         raise InputError(f"could not encode {path}")
-    Path(path).write_bytes(buf.tobytes())
+    p = Path(path)
+    if not p.parent.is_dir():
+        raise InputError(f"cannot write {str(p)!r}: the folder {str(p.parent)!r} does not exist")
+    try:
+        atomic_write_bytes(p, buf.tobytes())
+    except OSError as exc:
+        raise InputError(f"cannot write {str(p)!r}: {exc.strerror}") from None

@@ -27,43 +27,105 @@ class Responses:
     angle: np.ndarray
     extra: pd.DataFrame
     dropped: list[str]
+    levels: dict[str, list[float]] | None = None  # per factor [low, high] a file was coded by
+
+
+# columns a responses file may hold besides factors and the angle: what strawcal's own
+# results.csv files and the paper's tables carry (kept in ``Responses.extra``)
+OTHER_COLUMNS = ("run", "step", "std_order", "point_type", "block", "seed", "status", "reason",
+                 "run_id", "run_dir", "angle_sd", "relative_error_percent", "note")
+CODED_SUFFIXES = ("c", "_coded")
+
+
+def _classify(columns, space: ParameterSpace, path: Path) -> dict[str, tuple[str, str]]:
+    """column -> (kind, code) with kind "natural", "coded", "angle" or "other"; an unknown
+    column, or two columns for the same factor and kind, is an error naming them."""
+    known = {**{n: c for n, (c, _, _) in ParameterSpace.KNOWN.items()},
+             **{c: c for c, _, _ in ParameterSpace.KNOWN.values()}}
+    out: dict[str, tuple[str, str]] = {}
+    seen: dict[tuple[str, str], str] = {}
+    for col in columns:
+        key = str(col).strip()
+        if key == "angle":
+            kind, code = "angle", ""
+        elif key in OTHER_COLUMNS:
+            kind, code = "other", key
+        elif key in known:
+            kind, code = "natural", known[key]
+        elif any(key.endswith(sfx) and key[: -len(sfx)] in known for sfx in CODED_SUFFIXES):
+            sfx = next(x for x in CODED_SUFFIXES if key.endswith(x) and key[: -len(x)] in known)
+            kind, code = "coded", known[key[: -len(sfx)]]
+        else:
+            import difflib
+            names = [*known, "angle", *OTHER_COLUMNS]
+            close = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
+            raise InputError(
+                f"{str(path)!r}: column {key!r} matches no factor" + (f" (did you mean {close[0]!r}?)" if close else "")
+                + "; factor columns are the codes " + ", ".join(f.code for f in space.factors)
+                + " or the names " + ", ".join(f.name for f in space.factors) + " (a suffix 'c' or '_coded'"
+                " marks coded levels), the response is 'angle', and other allowed columns are "
+                + ", ".join(OTHER_COLUMNS) + ". Rename or remove it.")
+        if kind in ("natural", "coded"):
+            if (kind, code) in seen:
+                raise InputError(f"{str(path)!r}: columns {seen[(kind, code)]!r} and {key!r} both give the "
+                                 f"{kind} levels of factor {code}; keep one of them.")
+            seen[(kind, code)] = key
+        out[col] = (kind, code)
+    return out
 
 
 def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = False,
-                   factors: list[str] | None = None) -> Responses:
-    """Parse and validate a responses CSV against the parameter space."""
+                   factors: list[str] | None = None, coded_limit=None,
+                   own_levels: bool = False) -> Responses:
+    """Parse and validate a responses CSV against the parameter space.
+
+    Every column must be a factor (natural or coded), the angle, or one of
+    ``OTHER_COLUMNS``. Factor columns of known factors that are not wanted (not in ``space``
+    or ``factors``) are an error too: nothing is silently left out. ``coded_limit`` bounds
+    coded levels (+-1 for a two-level design, +-alpha for a CCD; a callable gets the
+    number of factors). With ``own_levels`` a
+    natural-unit file is coded by its own lowest and highest level per factor (a
+    two-level screening replay), not by the config's ranges.
+    """
     p = Path(path)
     if not p.is_file():
         raise InputError(f"responses file {str(p)!r} does not exist")
     try:
         df = pd.read_csv(p)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as exc:
         raise InputError(f"{str(p)!r} is not a readable CSV: {exc}") from None
-    rename = {}
-    for col in df.columns:
-        key = str(col).strip()
-        for f in space.factors:
-            if key in (f.code, f.name):
-                rename[col] = f.code
-    if coded:
-        # a file with both natural and coded columns (like Table 10: C and Cc) uses the coded
-        coded_cols = {col: f.code for col in df.columns for f in space.factors
-                      if str(col).strip() in (f"{f.code}c", f"{f.code}_coded", f"{f.name}_coded")}
-        for col, code in coded_cols.items():
-            rename = {k: v for k, v in rename.items() if v != code}
-            rename[col] = code
-        df = df.drop(columns=[c for c in df.columns if c not in rename and
-                              str(c).strip() in {f.code for f in space.factors}])
-    df = df.rename(columns=rename)
-    present = [f.code for f in space.factors if f.code in df.columns]
-    wanted = factors or present
-    missing = [c for c in wanted if c not in df.columns]
-    if "angle" not in df.columns:
+    kinds = _classify(df.columns, space, p)
+    use = "coded" if coded else "natural"
+    if coded:  # with --coded a plain factor column holds coded levels unless a coded one exists
+        has_coded = {code for kind, code in kinds.values() if kind == "coded"}
+        kinds = {col: (("coded", code) if kind == "natural" and code not in has_coded else (kind, code))
+                 for col, (kind, code) in kinds.items()}
+    factor_cols = {code: col for col, (kind, code) in kinds.items() if kind == use}
+    other_kind = {code for col, (kind, code) in kinds.items() if kind == ("natural" if coded else "coded")}
+    if not coded and not factor_cols and other_kind:
+        raise InputError(f"{str(p)!r} has only coded factor columns ({', '.join(sorted(other_kind))}); "
+                         "pass --coded to read them")
+    wanted = list(factors) if factors else [f.code for f in space.factors if f.code in factor_cols]
+    wanted = [space.factor(c).code for c in wanted]
+    unwanted = sorted(set(factor_cols) - set(wanted))
+    if unwanted and not factors:
+        raise InputError(f"{str(p)!r}: factor column(s) {', '.join(unwanted)} are not factors of this "
+                         f"analysis ({', '.join(space.codes)}); remove them, or name the factors to use "
+                         "with --factors.")
+    missing = [c for c in wanted if c not in factor_cols]
+    if "angle" not in [k for k, _ in kinds.values()]:
         missing.append("angle")
     if missing or not wanted:
         raise InputError(f"{str(p)!r} lacks the column(s) {', '.join(missing) or 'of any factor'}; "
                          f"it has {', '.join(map(str, df.columns))}. Name factor columns by code "
                          "(A-G) or name and the response 'angle'.")
+    angle_col = next(col for col, (kind, _) in kinds.items() if kind == "angle")
+    # the same factors' levels in the other units (Table 10 has C and Cc) are not read
+    df = df.drop(columns=[col for col, (kind, _) in kinds.items()
+                          if kind in ("natural", "coded") and kind != use])
+    df = df.rename(columns={factor_cols[c]: c for c in wanted} | {angle_col: "angle"})
+    if len(df) == 0:
+        raise InputError(f"{str(p)!r} has a header but no rows; add one row per run")
     for col in [*wanted, "angle"]:
         values = pd.to_numeric(df[col], errors="coerce")
         bad = df[col].notna() & values.isna()
@@ -73,18 +135,46 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
                              "use plain numbers (leave an angle empty for a failed run)")
         df[col] = values
     for col in wanted:
-        if df[col].isna().any():
-            raise InputError(f"{str(p)!r}: column {col!r} has empty cells; every run needs its levels")
-    nan_angle = df["angle"].isna() | ~np.isfinite(df["angle"])
+        if df[col].isna().any() or not np.isfinite(df[col]).all():
+            lines = ", ".join(str(i + 2) for i in np.flatnonzero((df[col].isna() | ~np.isfinite(df[col])).to_numpy())[:5])
+            raise InputError(f"{str(p)!r}: column {col!r} has empty or infinite cells (line {lines}); "
+                             "every run needs finite levels")
+    infinite = np.isinf(df["angle"])
+    if infinite.any():
+        lines = ", ".join(str(i + 2) for i in np.flatnonzero(infinite.to_numpy())[:5])
+        raise InputError(f"{str(p)!r}: the angle is infinite on line {lines}; give a finite angle in "
+                         "degrees, or leave the cell empty for a failed run")
+    if callable(coded_limit):
+        coded_limit = coded_limit(len(wanted))
+    if coded and coded_limit is not None:
+        over = np.abs(df[wanted].to_numpy(float)) > coded_limit + 1e-6
+        if over.any():
+            i, j = map(int, np.argwhere(over)[0])
+            raise InputError(f"{str(p)!r}: coded level {df[wanted[j]].iloc[i]:g} of {wanted[j]} on line "
+                             f"{i + 2} lies outside +-{coded_limit:.5g} (the design's reach); coded levels "
+                             "run from -1 (low) to +1 (high), or +-alpha for axial points. Fix the level,"
+                             " or drop --coded if the file is in natural units.")
+    nan_angle = df["angle"].isna()
     dropped = [f"line {i + 2}" for i in np.flatnonzero(nan_angle.to_numpy())]
     df = df[~nan_angle].reset_index(drop=True)
     sub = space.subset(wanted)
+    levels = None
     if coded:
         c = df[wanted].astype(float)
         n = pd.DataFrame(sub.to_natural(c.to_numpy()), columns=wanted)
     else:
         n = df[wanted].astype(float)
+        if own_levels:
+            levels = {}
+            for code in wanted:
+                lo, hi = float(n[code].min()), float(n[code].max())
+                if not lo < hi:
+                    raise InputError(f"{str(p)!r}: factor {code} has the single level {lo:g}; a "
+                                     "screening needs a low and a high level")
+                levels[code] = [lo, hi]
+                sub = sub.with_range(code, lo, hi)
         c = pd.DataFrame(sub.to_coded(n.to_numpy()), columns=wanted)
-    extra = df.drop(columns=[*wanted, "angle"])
+    extra = df.drop(columns=[col for col in df.columns if col in (*wanted, "angle")
+                             or kinds.get(col, ("", ""))[0] == use])
     return Responses(n.reset_index(drop=True), c.reset_index(drop=True),
-                     df["angle"].to_numpy(float), extra, dropped)
+                     df["angle"].to_numpy(float), extra, dropped, levels)

@@ -26,9 +26,8 @@ from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, pile_shape, profile_angle
 from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
-from .store import atomic_write_json, atomic_write_text, json_safe
+from .store import RESULT_NAME, atomic_write_json, atomic_write_text, json_safe
 
-RESULT_NAME = "result.json"
 STATUSES = ("ok", "failed", "timeout", "unstable", "standing")
 
 

@@ -1,22 +1,37 @@
-"""Atomic files, run directories and (for campaigns) the results store."""
+"""Atomic files, staged stage folders and the run store of a campaign.
+
+The run store is ``<campaign>/runs/<run_id>/``: a run is finished when its ``result.json``
+exists (written atomically, last); a retried failure moves to
+``<campaign>/runs/failed-attempts/<run_id>/<k>/`` with its log. One process at a time
+holds the campaign's lock (``CampaignLock``).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any
 
+from .errors import CampaignLockedError
+
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Write text to path atomically (temp file in the same folder, fsync, rename)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write bytes to path atomically (temp file in the same folder, fsync, rename)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -91,7 +106,7 @@ def staged_dir(out: Path):
     """
     import shutil
 
-    from .errors import InputError
+    from .errors import InputError  # noqa: I001
 
     out = Path(out)
     if out.exists() and (not out.is_dir() or not _stage_folder_or_empty(out)):
@@ -116,3 +131,69 @@ def staged_dir(out: Path):
     tmp.rename(out)
     shutil.rmtree(old, ignore_errors=True)
     shutil.rmtree(failed, ignore_errors=True)
+
+
+# ------------------------------------------------------------------------ run store
+
+RESULT_NAME = "result.json"
+FINISHED_OK = ("ok", "standing")
+FAILED_ATTEMPTS = "failed-attempts"
+
+
+def read_result(run_dir: Path) -> dict | None:
+    """A finished run's result.json, or None (missing, torn or foreign: the run is redone)."""
+    path = Path(run_dir) / RESULT_NAME
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+
+
+def clear_run_dir(out: Path) -> None:
+    """Make way for a run in ``out``: a recorded (failed) result moves to the failed
+    attempts, with its log; an unfinished folder of a killed run is removed."""
+    out = Path(out)
+    if not out.exists():
+        return
+    if (out / RESULT_NAME).is_file():
+        keep = out.parent / FAILED_ATTEMPTS / out.name
+        k = 1
+        while (keep / str(k)).exists():
+            k += 1
+        keep.mkdir(parents=True, exist_ok=True)
+        out.rename(keep / str(k))
+    else:
+        shutil.rmtree(out)
+
+
+class CampaignLock:
+    """An exclusive, non-blocking flock on ``<campaign>/.lock``."""
+
+    def __init__(self, campaign_dir: Path):
+        self.path = Path(campaign_dir) / ".lock"
+        self._fh = None
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "a+")
+        try:
+            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._fh.seek(0)
+            holder = self._fh.read().strip() or "another process"
+            self._fh.close()
+            raise CampaignLockedError(
+                f"campaign {str(self.path.parent)!r} is in use by {holder}; wait for it to finish "
+                "or stop it (finished runs are kept either way)") from None
+        self._fh.seek(0)
+        self._fh.truncate()
+        self._fh.write(f"pid {os.getpid()}\n")
+        self._fh.flush()
+        return self
+
+    def __exit__(self, *exc):
+        if self._fh:
+            fcntl.flock(self._fh, fcntl.LOCK_UN)
+            self._fh.close()

@@ -226,3 +226,33 @@ def _natural_coefficients(coded, y, names, centers, halves) -> pd.Series:
     fit = sm.OLS(y, X).fit()
     return pd.Series(fit.params, index=["Intercept", *quadratic_terms(names)])
 
+
+
+def stationary_point(coefs: pd.Series, names: list[str]) -> dict:
+    """The stationary point of a fitted quadratic (coded units) and its kind.
+
+    With y = b0 + x'b + x'Bx (B symmetric: the pure quadratic coefficients on the
+    diagonal, half the interactions off it), x_s = -B^-1 b / 2; the eigenvalues of B say
+    whether it is a maximum (all negative), a minimum (all positive) or a saddle.
+
+    >>> c = pd.Series({"Intercept": 1.0, "a": 2.0, "b": 0.0, "ab": 0.0, "a^2": -1.0, "b^2": -1.0})
+    >>> stationary_point(c, ["a", "b"])["kind"], stationary_point(c, ["a", "b"])["coded"]
+    ('maximum', {'a': 1.0, 'b': 0.0})
+    """
+    k = len(names)
+    b = np.array([coefs[n] for n in names], float)
+    B = np.zeros((k, k))
+    for i, a in enumerate(names):
+        B[i, i] = coefs[f"{a}^2"]
+        for j in range(i + 1, k):
+            B[i, j] = B[j, i] = coefs[f"{a}{names[j]}"] / 2
+    eig = np.linalg.eigvalsh(B)
+    if np.any(np.abs(eig) < 1e-12):
+        return {"kind": "none (a ridge: B is singular)", "coded": None, "predicted_angle_deg": None,
+                "eigenvalues": eig.tolist()}
+    xs = -0.5 * np.linalg.solve(B, b)
+    kind = "maximum" if np.all(eig < 0) else "minimum" if np.all(eig > 0) else "saddle"
+    y = float(coefs["Intercept"] + xs @ b + xs @ B @ xs)
+    return {"kind": kind, "coded": {n: float(v) for n, v in zip(names, xs, strict=True)},
+            "predicted_angle_deg": y, "eigenvalues": eig.tolist(),
+            "distance_coded": float(np.linalg.norm(xs))}

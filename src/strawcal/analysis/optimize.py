@@ -37,21 +37,50 @@ def desirability_target(y: np.ndarray, target: float, low: float, high: float) -
     return np.clip(d, 0.0, 1.0)
 
 
-def target_family(f: Surrogate, k: int, target: float, *, bound: float = 1.0,
-                  n_samples: int = 4096, tol: float = 0.01, seed: int = 0) -> TargetFamily:
-    """Project quasi-random points of the cube [-bound, bound]^k onto f = target.
+def in_region(x: np.ndarray, bound: float, shape: str = "cube") -> np.ndarray:
+    """Which coded points lie in the cube [-bound, bound]^k or the ball of radius ``bound``.
 
-    Each Sobol point is moved along the surrogate's gradient by Newton steps (clipped to the
-    cube); points that end within ``tol`` of the target are kept.
+    >>> in_region(np.array([[1.0, 1.0], [0.5, 0.5]]), 1.2, "ball").tolist()
+    [False, True]
     """
+    x = np.atleast_2d(x)
+    if shape == "ball":
+        return np.linalg.norm(x, axis=1) <= bound + 1e-9
+    return np.all(np.abs(x) <= bound + 1e-9, axis=1)
+
+
+def _project(x: np.ndarray, bound: float, shape: str) -> np.ndarray:
+    if shape == "ball":
+        r = np.linalg.norm(x, axis=1, keepdims=True)
+        return np.where(r > bound, x * (bound / np.maximum(r, 1e-300)), x)
+    return np.clip(x, -bound, bound)
+
+
+def target_family(f: Surrogate, k: int, target: float, *, bound: float = 1.0, shape: str = "cube",
+                  n_samples: int = 4096, tol: float = 0.01, seed: int = 0) -> TargetFamily:
+    """Project quasi-random points of the region onto f = target.
+
+    The region is the cube [-bound, bound]^k (``shape="cube"``, a face-centred design or
+    the factorial box) or the ball of radius ``bound`` (``shape="ball"``, a rotatable CCD's
+    sphere of radius alpha). Each Sobol point inside it is moved along the surrogate's
+    gradient by Newton steps (projected back into the region); points that end within
+    ``tol`` of the target are kept.
+    """
+    if shape not in ("cube", "ball"):
+        raise AnalysisError(f"region shape {shape!r} unknown; use 'cube' or 'ball'")
     sampler = qmc.Sobol(k, scramble=True, seed=seed)
     x = qmc.scale(sampler.random(n_samples), -bound, bound)
+    x = x[in_region(x, bound, shape)]
     y = f(x)
     lo, hi = float(np.min(y)), float(np.max(y))
     # widen the reachable range with a few local optimisations from the extremes
+    cons = ({"type": "ineq", "fun": lambda z: bound**2 - z @ z},) if shape == "ball" else ()
     for sign in (1.0, -1.0):
         x0 = x[np.argmin(sign * y)]
-        r = optimize.minimize(lambda z, s=sign: s * f(z[None, :])[0], x0, bounds=[(-bound, bound)] * k)
+        r = optimize.minimize(lambda z, s=sign: s * f(z[None, :])[0], x0, bounds=[(-bound, bound)] * k,
+                              constraints=cons, method="SLSQP" if cons else None)
+        if not in_region(r.x[None, :], bound * (1 + 1e-6), shape)[0]:
+            continue
         if sign > 0:
             lo = min(lo, float(r.fun))
         else:
@@ -65,7 +94,7 @@ def target_family(f: Surrogate, k: int, target: float, *, bound: float = 1.0,
                          for j in range(k)], axis=1)
         g2 = np.sum(grad**2, axis=1)
         step = np.where(g2 > 1e-12, (y - target) / np.maximum(g2, 1e-12), 0.0)
-        x = np.clip(x - step[:, None] * grad, -bound, bound)
+        x = _project(x - step[:, None] * grad, bound, shape)
     y = f(x)
     keep = np.abs(y - target) <= tol
     return TargetFamily(x[keep], y[keep], lo, hi, True)

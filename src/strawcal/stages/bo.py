@@ -4,7 +4,7 @@ The classical chain spends about 44 simulations. Here:
 
 1. an initial Latin-hypercube design of ``k + 2`` points in the factors' ranges, plus one replicate
    (another seed) of its first point to seed the noise estimate;
-2. a GP (scikit-learn: constant x anisotropic RBF + white noise) on the coded inputs;
+2. the GP of ``strawcal.surrogate.gp`` on the coded inputs;
    the white-noise level is the simulation noise, reported beside the pooled variance of
    replicates;
 3. the target surface {x : mu(x) = target} of the GP mean is sampled; among its points
@@ -31,7 +31,6 @@ The budget counts every simulation, verification included.
 from __future__ import annotations
 
 import math
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -40,9 +39,6 @@ import numpy as np
 import pandas as pd
 from scipy.stats import norm, qmc
 from scipy.stats import t as t_dist
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from ..analysis.models import pure_error
 from ..analysis.optimize import target_family
@@ -50,36 +46,10 @@ from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
-from .common import atomic_stage, failed_dir, savefig, write_csv, write_summary
-
-
-def fit_noisy_gp(x: np.ndarray, y: np.ndarray, seed: int = 0, kernel=None) -> GaussianProcessRegressor:
-    """GP on coded inputs with a learned white-noise term (or a fixed, given kernel)."""
-    if kernel is None:
-        k = x.shape[1]
-        kernel = (ConstantKernel(1.0, (1e-2, 1e3)) * RBF(np.ones(k), (5e-2, 2e1))
-                  + WhiteKernel(0.05, (1e-6, 1e2)))
-        gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=4, random_state=seed)
-    else:
-        gp = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        gp.fit(x, y)
-    return gp
-
-
-def noise_sd(gp: GaussianProcessRegressor) -> float:
-    """The GP's white-noise standard deviation in degrees."""
-    params = gp.kernel_.get_params()
-    level = next(v for k, v in params.items() if k.endswith("noise_level"))
-    return float(math.sqrt(level) * gp._y_train_std)
-
-
-def latent_predict(gp: GaussianProcessRegressor, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and sd of the noise-free response (the white noise removed from the variance)."""
-    mu, sd = gp.predict(np.atleast_2d(x), return_std=True)
-    var = np.maximum(sd**2 - noise_sd(gp) ** 2, 1e-12)
-    return mu, np.sqrt(var)
+from ..surrogate.gp import fit_gp as fit_noisy_gp
+from ..surrogate.gp import latent_predict, noise_sd
+from .artifacts import BOSummary, Optimum, PBSummary
+from .common import atomic_stage, failed_dir, savefig, write_csv
 
 
 def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1) -> dict[str, Any]:
@@ -113,7 +83,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
            space: ParameterSpace | None = None, target: float | None = None,
            tolerance_percent: float = 1.0, budget: int = 40, batch: int | None = None,
            seed: int | None = None, max_verify: int | None = None,
-           n_init: int | None = None, log=lambda msg: None) -> dict[str, Any]:
+           n_init: int | None = None, log=lambda msg: None) -> BOSummary:
     """Calibrate ``factors`` to the target with GP-BO; see the module docstring."""
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg if target is None else float(target)
@@ -283,24 +253,21 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         _pairs_plot(fam_df, out_dir / "target_surface.png", target)
     _history_plot(h, target, tol, out_dir / "history.png", attempts)
     success = bool(verified and verified["within_tolerance"])
-    summary = {
-        "stage": "bo", "factors": space.codes, "target_angle_deg": target, "tolerance_deg": tol,
-        "tolerance_percent": tolerance_percent, "budget": budget, "batch": batch,
-        "simulations_used": int(len(h)), "n_failed": int((~ok).sum()),
-        "success": success, "verification": verified,
-        "parameters": verified["parameters"] if verified else None,
-        "noise": {"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
-                  "replicate_df": rep_df},
-        "verification_design": verification_design(noise_sd(gp), tol, max_verify,
-                                                   config.campaign.verification_seeds),
-        "attempts": attempts,
-        "identifiability": ident,
-        "ranges": {f.code: [f.low, f.high] for f in space.factors},
-    }
-    if verified:
-        summary["optimum"] = {"parameters": verified["parameters"],
-                              "predicted_angle_deg": verified["predicted_angle_deg"], "model": "gp"}
-    write_summary(out_dir, summary)
+    summary = BOSummary(
+        factors=space.codes, target_angle_deg=target, tolerance_deg=tol,
+        tolerance_percent=tolerance_percent, budget=budget, batch=batch,
+        simulations_used=int(len(h)), n_failed=int((~ok).sum()), success=success,
+        verification=verified, parameters=verified["parameters"] if verified else None,
+        noise={"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
+               "replicate_df": rep_df},
+        verification_design=verification_design(noise_sd(gp), tol, max_verify,
+                                                config.campaign.verification_seeds),
+        attempts=attempts, identifiability=ident,
+        ranges={f.code: [f.low, f.high] for f in space.factors},
+        optimum=Optimum(model="gp", reachable=True, parameters=verified["parameters"],
+                        predicted_angle_deg=verified["predicted_angle_deg"],
+                        rule=ident.get("rule", "")) if verified else None)
+    summary.write(out_dir)
     return summary
 
 
@@ -341,3 +308,28 @@ def _pairs_plot(df: pd.DataFrame, path: Path, target: float) -> None:
                 ax.axis("off")
     fig.suptitle(f"Parameter sets predicted to give {target:g} deg (GP mean)")
     savefig(fig, path)
+
+
+def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, out: Path | None = None,
+                 factors: list[str] | None = None, budget: int | None = None,
+                 tolerance_percent: float | None = None, target: float | None = None,
+                 max_verify: int | None = None, log=lambda msg: None) -> BOSummary:
+    """BO on the named factors, else on the PB stage's significant ones (with its ranges),
+    else on the config's ``bo_factors``."""
+    from .pb import screened_space
+
+    d = Path(campaign_dir)
+    space = config.space
+    if PBSummary.exists(d / "pb"):
+        pb = PBSummary.read(d / "pb")
+        space = screened_space(config, pb)
+        factors = factors or pb.significant or None
+    factors = factors or config.campaign.bo_factors.split(",")
+    if target is not None and not math.isfinite(target):
+        raise AnalysisError(f"--target {target!r} must be a finite angle in degrees, e.g. 42.3")
+    if tolerance_percent is not None and not (math.isfinite(tolerance_percent) and tolerance_percent > 0):
+        raise AnalysisError(f"--tolerance-percent {tolerance_percent!r} must be a positive number, e.g. 1")
+    return run_bo(config, out or d / "bo", evaluator, factors=factors, space=space, target=target,
+                  budget=budget or config.campaign.bo_budget,
+                  tolerance_percent=tolerance_percent or config.campaign.bo_tolerance_percent,
+                  max_verify=max_verify, log=log)

@@ -3,7 +3,9 @@
 Data: a responses CSV (e.g. the paper's Table 10) or a campaign's CCD results. Trains the
 PSO-BP network on a stratified 17/3/3 split, reports R and MSE per set, cross-validates the
 quadratic RSM, the PSO-BP network and a Gaussian process (LOO and k-fold), recommends the
-model with the smallest LOO RMSE, and inverts the models with a second PSO to the target.
+model by the one-standard-error rule over LOO and k-fold errors
+(``strawcal.surrogate.compare.recommend``), and inverts the models with a second PSO to the
+target inside the data's ranges.
 """
 
 from __future__ import annotations
@@ -21,9 +23,18 @@ from ..design.doe import point_types
 from ..errors import AnalysisError, InputError
 from ..responses import read_responses
 from ..surrogate.bpnn import BPSettings, settings_json, train_pso_bp
-from ..surrogate.compare import bp_fitter, cross_validate, fit_gp, fit_quadratic, stratified_split
+from ..surrogate.compare import (
+    RECOMMENDATION_RULE,
+    bp_fitter,
+    cross_validate,
+    fit_quadratic,
+    recommend,
+    stratified_split,
+)
+from ..surrogate.gp import gp_predictor
 from ..surrogate.pso import PSOSettings, pso_minimize
-from .common import atomic_stage, predicted_vs_actual, savefig, write_csv, write_summary
+from .artifacts import Optimum, SurrogateSummary
+from .common import atomic_stage, predicted_vs_actual, savefig, write_csv
 
 
 def load_ccd_data(config: Config, *, responses: Path | None, coded: bool, ccd_dir: Path | None,
@@ -42,11 +53,9 @@ def load_ccd_data(config: Config, *, responses: Path | None, coded: bool, ccd_di
     if "point_type" in resp.extra:
         kinds = [str(k) for k in resp.extra["point_type"]]
     else:
-        nat = resp.natural.to_numpy(float)
-        mid = 0.5 * (nat.min(axis=0) + nat.max(axis=0))
-        half = np.array([np.min(np.abs(np.unique(c) - m)[np.abs(np.unique(c) - m) > 1e-12])
-                         if np.ptp(c) > 0 else 1.0 for c, m in zip(nat.T, mid, strict=True)])
-        kinds = point_types((nat - mid) / half)
+        from .ccd import infer_region, region_space
+        space = region_space(config, infer_region(resp.natural))
+        kinds = point_types(space.to_coded(resp.natural.to_numpy(float)))
     return resp.natural.to_numpy(float), resp.angle, kinds, codes, resp.dropped, responses
 
 
@@ -78,10 +87,12 @@ def invert(predict, lower: np.ndarray, upper: np.ndarray, target: float, *, rest
 def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
                ccd_dir: Path | None = None, factors: list[str] | None = None,
                target: float | None = None, seed: int | None = None,
-               settings: BPSettings = BPSettings(), kfold: int = 5) -> dict[str, Any]:
+               settings: BPSettings = BPSettings(), kfold: int = 5) -> SurrogateSummary:
     started = time.perf_counter()
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg if target is None else float(target)
+    if not np.isfinite(target):
+        raise AnalysisError(f"--target {target!r} must be a finite angle in degrees, e.g. 42.3")
     seed = config.campaign.seed if seed is None else seed
     x, y, kinds, codes, dropped, source = load_ccd_data(config, responses=responses, coded=coded,
                                                         ccd_dir=ccd_dir, factors=factors)
@@ -107,31 +118,33 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
 
     fitters = {"rsm": lambda a, b: fit_quadratic(a, b),
                "pso_bp": bp_fitter(names, settings, seed, (lower, upper)),
-               "gp": lambda a, b: fit_gp(a, b, seed)}
+               "gp": lambda a, b: gp_predictor(a, b, seed)}
     cv = {name: cross_validate(f, x, y, kfold, seed) for name, f in fitters.items()}
-    recommended = min(cv, key=lambda k: cv[k].loo_rmse)
-    full = {"rsm": fit_quadratic(x, y), "pso_bp": model.predict, "gp": fit_gp(x, y, seed)}
+    recommended, losses = recommend(cv, y)
+    full = {"rsm": fit_quadratic(x, y), "pso_bp": model.predict, "gp": gp_predictor(x, y, seed)}
 
     inv_bp = invert(model.predict, lower, upper, target, seed=seed)
     inv_rec = inv_bp if recommended == "pso_bp" else invert(full[recommended], lower, upper, target, seed=seed)
 
-    def optimum(inv, model_name):
+    def optimum(inv, model_name) -> Optimum:
         sols = inv["solutions"]
         hits = abs(inv["predicted"] - target) <= 0.1
-        return {"model": model_name, "hits_target": bool(hits),
-                "message": "" if hits else (
-                    f"{model_name} cannot reach {target:g} deg inside the data's ranges; its closest "
-                    f"prediction is {inv['predicted']:.2f} deg (a flat or noise-dominated fit: see the "
-                    "cross-validation)"),
-                "parameters": {n: float(v) for n, v in zip(names, inv["x"], strict=True)},
-                "predicted_angle_deg": inv["predicted"],
-                "predicted_by_models": {m: float(full[m](inv["x"][None, :])[0]) for m in full},
-                "restarts": len(sols),
-                "spread": {n: {"min": float(sols[:, j].min()), "max": float(sols[:, j].max()),
-                               "sd": float(sols[:, j].std(ddof=1))} for j, n in enumerate(names)},
-                "restart_predictions_deg": [float(v) for v in inv["solution_predictions"]]}
+        return Optimum(
+            model=model_name, reachable=True,  # its closest point is verified even off target
+            message="" if hits else (
+                f"{model_name} cannot reach {target:g} deg inside the data's ranges; its closest "
+                f"prediction is {inv['predicted']:.2f} deg (a flat or noise-dominated fit: see the "
+                "cross-validation)"),
+            parameters={n: float(v) for n, v in zip(names, inv["x"], strict=True)},
+            predicted_angle_deg=inv["predicted"], inside_design_region=True,
+            rule="inverse PSO (10 restarts) of (prediction - target)^2 inside the data's ranges",
+            details={"hits_target": bool(hits),
+                     "predicted_by_models": {m: float(full[m](inv["x"][None, :])[0]) for m in full},
+                     "restarts": len(sols),
+                     "spread": {n: {"min": float(sols[:, j].min()), "max": float(sols[:, j].max()),
+                                    "sd": float(sols[:, j].std(ddof=1))} for j, n in enumerate(names)},
+                     "restart_predictions_deg": [float(v) for v in inv["solution_predictions"]]})
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     model.save(out_dir / "model.pt")
     data = pd.DataFrame(x, columns=codes)
     data["angle"] = y
@@ -144,22 +157,19 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
         data[f"loo_{m}"] = cv[m].loo_predictions
     write_csv(out_dir / "results.csv", data)
     _figures(model, data, cv, inv_bp, out_dir)
-    summary = {
-        "stage": "pso-bp", "source": str(source), "target_angle_deg": target, "seed": seed,
-        "factors": codes, "factor_names": names, "n_runs": int(len(y)), "dropped": dropped,
-        "normalisation": {n: [float(lo), float(hi)] for n, lo, hi in zip(names, lower, upper, strict=True)},
-        "split": {k: [int(i) + 1 for i in v] for k, v in split.items()},
-        "settings": settings_json(settings), "best_epoch": model.best_epoch,
-        "metrics": metrics,
-        "cross_validation": {m: {"loo_rmse": s.loo_rmse, "loo_q2": s.loo_q2, "kfold_rmse": s.kfold_rmse,
-                                 "kfold_q2": s.kfold_q2, "k": kfold} for m, s in cv.items()},
-        "recommended_model": recommended,
-        "optimum": optimum(inv_rec, recommended),
-        "optimum_pso_bp": optimum(inv_bp, "pso_bp"),
-        "model_file": "model.pt",  # in the stage folder
-        "wall_time_s": time.perf_counter() - started,
-    }
-    write_summary(out_dir, summary)
+    summary = SurrogateSummary(
+        source=str(source), target_angle_deg=target, seed=seed, factors=codes, factor_names=names,
+        n_runs=int(len(y)),
+        normalisation={n: [float(lo), float(hi)] for n, lo, hi in zip(names, lower, upper, strict=True)},
+        split={k: [int(i) + 1 for i in v] for k, v in split.items()},
+        settings=settings_json(settings), best_epoch=model.best_epoch, metrics=metrics,
+        cross_validation={m: {"loo_rmse": s.loo_rmse, "loo_q2": s.loo_q2, "kfold_rmse": s.kfold_rmse,
+                              "kfold_q2": s.kfold_q2, "k": kfold, "loss": losses[m]["loss"],
+                              "loss_se": losses[m]["se"]} for m, s in cv.items()},
+        recommended_model=recommended, recommendation_rule=RECOMMENDATION_RULE,
+        optimum=optimum(inv_rec, recommended), optimum_pso_bp=optimum(inv_bp, "pso_bp"),
+        model_file="model.pt", wall_time_s=time.perf_counter() - started, dropped=dropped)
+    summary.write(out_dir)
     return summary
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -112,14 +113,79 @@ class TrainedBP:
 
 
 def load_bp(path: str | Path) -> TrainedBP:
+    """A network saved by ``TrainedBP.save`` (the pso-bp stage's model.pt)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"model file {str(p)!r} does not exist; give the model.pt of `strawcal pso-bp`")
     try:
-        d = torch.load(Path(path), weights_only=True)
-    except (OSError, RuntimeError, ValueError) as exc:
-        raise InputError(f"{str(path)!r} is not a strawcal PSO-BP model file: {exc}") from None
+        d = torch.load(p, weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a file that is not its format
+        raise InputError(f"{str(p)!r} is not a strawcal PSO-BP model file ({type(exc).__name__}); give "
+                         "the model.pt of `strawcal pso-bp`") from None
     if not isinstance(d, dict) or d.get("format") != "strawcal-pso-bp-1":
-        raise InputError(f"{str(path)!r} is not a strawcal PSO-BP model file")
-    return TrainedBP(list(d["names"]), d["x_min"].numpy(), d["x_max"].numpy(), float(d["y_mean"]),
-                     float(d["y_std"]), tuple(d["hidden"]), d["theta"].numpy())
+        raise InputError(f"{str(p)!r} is not a strawcal PSO-BP model file")
+    try:
+        return TrainedBP(list(d["names"]), d["x_min"].numpy(), d["x_max"].numpy(), float(d["y_mean"]),
+                         float(d["y_std"]), tuple(d["hidden"]), d["theta"].numpy())
+    except (KeyError, AttributeError, TypeError, ValueError) as exc:
+        raise InputError(f"{str(p)!r} is a damaged PSO-BP model file (lacks {exc}); retrain it with "
+                         "`strawcal pso-bp`") from None
+
+
+def predict_points(model: TrainedBP, *, assignments: list[str] = (),
+                   csv_path: str | Path | None = None) -> list[tuple[dict[str, float], float, bool]]:
+    """Predictions for NAME=VALUE assignments (one point) or the rows of a CSV (one column per
+    model input, by name or code): (point, angle, outside the training range) per point."""
+    import pandas as pd
+
+    from ..config import parse_value
+    from ..space import ParameterSpace
+
+    code_of = {n: c for n, (c, _, _) in ParameterSpace.KNOWN.items()}
+    if csv_path and assignments:
+        raise InputError("give either NAME=VALUE points or --csv, not both")
+    if csv_path:
+        try:
+            df = pd.read_csv(csv_path)
+        except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            raise InputError(f"--csv {csv_path}: not a readable CSV ({exc})") from None
+        df = df.rename(columns={code_of[n]: n for n in model.names if code_of.get(n) in df.columns})
+        missing = [n for n in model.names if n not in df.columns]
+        if missing:
+            raise InputError(f"{csv_path}: missing column(s) {', '.join(missing)} (the model's inputs)")
+        extra = [c for c in df.columns if c not in model.names]
+        if extra:
+            raise InputError(f"{csv_path}: column(s) {', '.join(map(str, extra))} are not inputs of this "
+                             f"model ({', '.join(model.names)}); remove them")
+        if len(df) == 0:
+            raise InputError(f"{csv_path}: no rows to predict")
+        values = df[model.names].apply(pd.to_numeric, errors="coerce")
+        if values.isna().any().any() or not np.isfinite(values.to_numpy(float)).all():
+            line = int(np.flatnonzero(~np.isfinite(values.to_numpy(float)).all(axis=1))[0]) + 2
+            raise InputError(f"{csv_path}: line {line} holds a value that is not a finite number")
+        X = values.to_numpy(float)
+    else:
+        vals: dict[str, Any] = {}
+        for item in assignments:
+            if "=" not in item:
+                raise InputError(f"{item!r} must look like NAME=VALUE, e.g. G=0.05")
+            k, v = item.split("=", 1)
+            name = next((n for n in model.names if k.strip() in (n, code_of.get(n))), None)
+            if name is None:
+                raise InputError(f"{k!r} is not an input of this model; its inputs are "
+                                 + ", ".join(f"{code_of.get(n, n)}={n}" for n in model.names))
+            vals[name] = parse_value(v)
+        missing = [n for n in model.names if n not in vals]
+        if missing:
+            raise InputError(f"give a value for {', '.join(missing)} (the model's inputs)")
+        bad = [n for n, v in vals.items() if isinstance(v, bool) or not isinstance(v, int | float)
+               or not np.isfinite(v)]
+        if bad:
+            raise InputError(f"{', '.join(f'{n}={vals[n]!r}' for n in bad)}: every input must be a finite number")
+        X = np.array([[float(vals[n]) for n in model.names]])
+    y = model.predict(X)
+    return [(dict(zip(model.names, map(float, row), strict=True)), float(a),
+             bool(((row < model.x_min) | (row > model.x_max)).any())) for row, a in zip(X, y, strict=True)]
 
 
 def _mse(a, b) -> float:

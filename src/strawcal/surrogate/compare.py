@@ -3,20 +3,16 @@
 Three models fitted to the same points: the quadratic response surface (OLS), the PSO-BP
 network, and a Gaussian process (scikit-learn, anisotropic RBF + white noise). Each is
 scored by leave-one-out and k-fold cross-validation (RMSE and Q2 = 1 - PRESS/SS_tot);
-the recommended model is the one with the smallest LOO RMSE.
+``recommend`` applies the one-standard-error rule to both together.
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import statsmodels.api as sm
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from ..analysis.models import quadratic_matrix
 from .bpnn import BPSettings, train_pso_bp
@@ -29,18 +25,6 @@ def fit_quadratic(x: np.ndarray, y: np.ndarray) -> Callable[[np.ndarray], np.nda
     X = sm.add_constant(quadratic_matrix(x, names).to_numpy(), has_constant="add")
     beta = np.linalg.lstsq(X, y, rcond=None)[0]
     return lambda z: sm.add_constant(quadratic_matrix(z, names).to_numpy(), has_constant="add") @ beta
-
-
-def fit_gp(x: np.ndarray, y: np.ndarray, seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
-    lo, hi = x.min(axis=0), x.max(axis=0)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    k = x.shape[1]
-    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(k), (1e-2, 1e2)) + WhiteKernel(1e-2, (1e-6, 1e1))
-    gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=3, random_state=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        gp.fit((x - lo) / span, y)
-    return lambda z: gp.predict((np.atleast_2d(z) - lo) / span)
 
 
 def stratified_split(kinds: list[str], n_val: int, n_test: int, seed: int) -> dict[str, np.ndarray]:
@@ -91,6 +75,7 @@ class CVScore:
     kfold_rmse: float
     kfold_q2: float
     loo_predictions: np.ndarray
+    kfold_predictions: np.ndarray
 
 
 def cross_validate(fitter: Fitter, x: np.ndarray, y: np.ndarray, k: int = 5, seed: int = 0) -> CVScore:
@@ -109,4 +94,33 @@ def cross_validate(fitter: Fitter, x: np.ndarray, y: np.ndarray, k: int = 5, see
     press_loo = float(((y - loo) ** 2).sum())
     press_kf = float(((y - kf) ** 2).sum())
     return CVScore(float(np.sqrt(press_loo / n)), 1 - press_loo / sst,
-                   float(np.sqrt(press_kf / n)), 1 - press_kf / sst, loo)
+                   float(np.sqrt(press_kf / n)), 1 - press_kf / sst, loo, kf)
+
+
+# simplest first: a quadratic's 10 coefficients, a GP's few hyperparameters, a network's weights
+COMPLEXITY = ("rsm", "gp", "pso_bp")
+RECOMMENDATION_RULE = (
+    "one-standard-error rule over the leave-one-out and k-fold errors together: each model's "
+    "loss is the mean over points of (LOO error^2 + k-fold error^2) / 2; among the models whose "
+    "loss lies within one standard error (of that mean) of the smallest, the simplest "
+    "(rsm < gp < pso_bp) is recommended")
+
+
+def recommend(cv: dict[str, CVScore], y: np.ndarray) -> tuple[str, dict[str, dict[str, float]]]:
+    """The recommended model by ``RECOMMENDATION_RULE``, and each model's loss and its SE.
+
+    >>> y = np.zeros(4)
+    >>> a = CVScore(0, 0, 0, 0, np.full(4, 1.0), np.full(4, 1.0))
+    >>> b = CVScore(0, 0, 0, 0, np.array([0.9, 1.1, 0.9, 1.1]), np.full(4, 0.95))
+    >>> recommend({"pso_bp": b, "rsm": a}, y)[0]   # b is not better by one SE: the simpler wins
+    'rsm'
+    """
+    scores = {}
+    for name, s in cv.items():
+        loss = 0.5 * ((y - s.loo_predictions) ** 2 + (y - s.kfold_predictions) ** 2)
+        se = float(loss.std(ddof=1) / np.sqrt(len(loss))) if len(loss) > 1 else 0.0
+        scores[name] = {"loss": float(loss.mean()), "se": se}
+    best = min(scores, key=lambda m: scores[m]["loss"])
+    limit = scores[best]["loss"] + scores[best]["se"]
+    order = sorted(scores, key=lambda m: (COMPLEXITY.index(m) if m in COMPLEXITY else len(COMPLEXITY), m))
+    return next(m for m in order if scores[m]["loss"] <= limit), scores

@@ -1,0 +1,343 @@
+"""The campaign report: report/report.md and report/report.html, both rendered by Jinja2
+from one context built out of the stages' typed summaries (``strawcal.stages.artifacts``).
+
+A section is a list of blocks (``p``: a paragraph, ``key``: a result to stand out,
+``warning``, ``code``, ``table`` and ``figure``); the two templates
+(``templates/report.md.j2``, ``templates/report.html.j2``) only lay the blocks out, so the
+Markdown and the HTML say the same things.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jinja2
+import pandas as pd
+
+from .cohesion import CONVERSION_TEXT
+from .config import Config
+from .errors import StrawcalError
+from .stages.artifacts import (
+    BOSummary,
+    CCDSummary,
+    PBSummary,
+    RunStatus,
+    StageSummary,
+    SteepestSummary,
+    SurrogateSummary,
+    VerifySummary,
+)
+from .store import atomic_write_text
+
+STAGES: tuple[tuple[str, str, type[StageSummary]], ...] = (
+    ("pb", "Plackett-Burman screening", PBSummary),
+    ("steepest", "Steepest ascent", SteepestSummary),
+    ("ccd", "Central composite design", CCDSummary),
+    ("pso-bp", "Surrogates: RSM, PSO-BP, Gaussian process", SurrogateSummary),
+    ("verify", "Verification", VerifySummary),
+    ("bo", "Bayesian optimisation", BOSummary),
+)
+
+
+@dataclass
+class Section:
+    title: str
+    blocks: list[dict[str, Any]] = field(default_factory=list)
+
+    def p(self, text: str) -> None:
+        self.blocks.append({"kind": "p", "text": text})
+
+    def key(self, text: str) -> None:
+        self.blocks.append({"kind": "key", "text": text})
+
+    def warning(self, text: str) -> None:
+        self.blocks.append({"kind": "warning", "text": text})
+
+    def code(self, text: str) -> None:
+        self.blocks.append({"kind": "code", "text": text})
+
+    def table(self, rows: list[dict[str, Any]], columns: list[str]) -> None:
+        self.blocks.append({"kind": "table", "columns": columns,
+                            "rows": [[fmt(r.get(c)) for c in columns] for r in rows]})
+
+    def figure(self, path: str, caption: str) -> None:
+        self.blocks.append({"kind": "figure", "path": path, "caption": caption})
+
+
+def fmt(v: Any) -> str:
+    """A table cell: 4 significant digits for floats, blank for missing values.
+
+    >>> fmt(0.123456), fmt(float("nan")), fmt(None), fmt("ok")
+    ('0.1235', '', '', 'ok')
+    """
+    if isinstance(v, RunStatus):
+        return v.value
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.4g}"
+    return "" if v is None else str(v)
+
+
+def _csv_rows(path: Path) -> list[dict]:
+    try:
+        return pd.read_csv(path).to_dict("records") if path.is_file() else []
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        return []
+
+
+def _stored_runs(campaign_dir: Path) -> list[dict[str, Any]]:
+    runs = []
+    for f in sorted((campaign_dir / "runs").glob("*/result.json")):
+        try:
+            runs.append(json.loads(f.read_text()))
+        except (OSError, ValueError):
+            continue
+    return runs
+
+
+def _fidelity_line(config: Config, runs: list[dict[str, Any]]) -> str:
+    """Which fidelities the campaign's stored runs used, with their scaled apparatus."""
+    counts: dict[str, int] = {}
+    for r in runs:
+        counts[r.get("fidelity")] = counts.get(r.get("fidelity"), 0) + 1
+    parts = []
+    for name, n in sorted(counts.items(), key=lambda kv: str(kv[0])):
+        try:
+            fid = config.fidelity(name)
+        except StrawcalError:
+            parts.append(f"{n} at {name}")
+            continue
+        a = config.apparatus
+        parts.append(f"{n} at {name} (cylinder {a.cylinder_inner_diameter_mm * fid.cylinder_scale:g} x "
+                     f"{a.cylinder_height_mm * fid.cylinder_scale:g} mm, straw lengths x {fid.length_scale:g})")
+    return ("Stored simulations: " + ", ".join(parts) + ".") if parts else ""
+
+
+def _density_line(config: Config, runs: list[dict[str, Any]]) -> str:
+    """The density mode, the particle density the runs used and what their fills weighed."""
+    groups: dict[tuple[str, float], list[float]] = {}
+    packings = {r["packing_id"] for r in runs if r.get("packing_id")}
+    n_from_packing = sum(1 for r in runs if r.get("packing_id"))
+    for r in runs:
+        if r.get("bulk_density_kg_m3") is not None and r.get("particle_density_kg_m3") is not None:
+            key = (r.get("density_mode", "particle"), round(r["particle_density_kg_m3"], 3))
+            groups.setdefault(key, []).append(r["bulk_density_kg_m3"])
+    straw = config.straw
+    text = (f"Density mode {straw.density_mode}: " + (
+        f"the particle density is matched per fidelity so that the simulated fill weighs the measured "
+        f"bulk density {straw.bulk_density_kg_m3:g} kg/m3 (within {config.campaign.density_tolerance_percent:g} %)."
+        if straw.density_mode == "bulk-matched" else
+        f"the particles have the configured density {straw.density_kg_m3:g} kg/m3."))
+    parts = []
+    for (mode, rho), bulks in sorted(groups.items()):
+        sd = f" +- {statistics.stdev(bulks):.2f}" if len(bulks) > 1 else ""
+        parts.append(f"{len(bulks)} runs with {rho:.2f} kg/m3 particles ({mode}) filled at "
+                     f"{statistics.mean(bulks):.2f}{sd} kg/m3")
+    if parts:
+        text += " Stored runs: " + "; ".join(parts) + "."
+    if packings:
+        text += (f" {n_from_packing} of {len(runs)} runs started from {len(packings)} shared packings "
+                 "(one per seed, filled at the defaults).")
+    return text
+
+
+def _params_table(sec: Section, params: dict[str, float]) -> None:
+    sec.table([{"parameter": k, "value": v} for k, v in params.items()], ["parameter", "value"])
+
+
+def _pb(sec: Section, s: PBSummary, sdir: Path) -> None:
+    for n in s.narrowed:
+        sec.p(f"Standing columns: {n['reason']}; the range of {n['factor']} ({n['name']}) was narrowed "
+              f"from {n['from']} to {n['to']} and the screening redone (earlier rounds in "
+              "pb/results_round*.csv).")
+    sec.key(f"Significant at p < {s.alpha:g}: {', '.join(s.significant) or 'none'}; ranking "
+            f"{' > '.join(s.ranking)}.")
+    sec.p(f"Levels: {s.coding}.")
+    sec.table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"])
+
+
+def _steepest(sec: Section, s: SteepestSummary, sdir: Path) -> None:
+    sec.p(f"Factors: {', '.join(s.factors)} ({s.factor_choice}). Best step {s.best_step} "
+          f"({s.best_angle_deg:.2f} deg, {s.best_relative_error_percent:.2f} % from the target).")
+    sec.table(s.steps, [*s.factors, "angle", "relative_error_percent", "status"])
+
+
+def _ccd(sec: Section, s: CCDSummary, sdir: Path) -> None:
+    sec.p(f"R2 {s.r2:.4f}, adjusted R2 {s.adj_r2:.4f}, predicted R2 {s.pred_r2:.4f}, C.V. "
+          f"{s.cv_percent:.3f} %, adequate precision {s.adeq_precision:.2f}. Design: "
+          f"{s.design['kind']}, alpha {s.design['alpha']:.5g} (from the data); the optimum was "
+          f"searched in the {s.design['search_region']}.")
+    sec.code(f"{s.equation_coded}   (coded)")
+    sec.code(f"{s.equation_natural}   (natural)")
+    st = s.stationary_point
+    if st.get("coded") is not None:
+        sec.p(f"Stationary point: a {st['kind']} predicted at {st['predicted_angle_deg']:.2f} deg, "
+              + ("inside" if st.get("inside_design_region") else "outside")
+              + " the design's region, at " + ", ".join(f"{k} = {v:.4g}" for k, v in st["natural"].items())
+              + ".")
+    else:
+        sec.p(f"Stationary point: {st['kind']}.")
+    for w in s.warnings:
+        sec.warning(w)
+    sec.table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"])
+    o = s.optimum
+    if o.reachable:
+        sec.p(f"CCD optimum ({o.rule}):")
+        _params_table(sec, o.parameters)
+        fam = o.details["family"]
+        sec.p(f"Predicted {o.predicted_angle_deg:.2f} deg; the target surface holds {fam['n_points']} "
+              "sampled points with ranges "
+              + ", ".join(f"{k} {v[0]:.4g}-{v[1]:.4g}" for k, v in fam["ranges"].items()) + ".")
+    else:
+        sec.p(o.message)
+
+
+def _surrogates(sec: Section, s: SurrogateSummary, sdir: Path) -> None:
+    sec.p(f"Cross-validated on the CCD runs; recommendation: {s.recommendation_rule}.")
+    sec.table([{"model": k, **v} for k, v in s.cross_validation.items()],
+              ["model", "loo_rmse", "loo_q2", "kfold_rmse", "kfold_q2", "loss", "loss_se"])
+    sec.p("PSO-BP fit: " + ", ".join(f"{k} R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in s.metrics.items())
+          + ".")
+    o = s.optimum
+    sec.key(f"Recommended model {s.recommended_model}; its optimum (inverse PSO, "
+            f"{o.details['restarts']} restarts), predicted {o.predicted_angle_deg:.2f} deg:")
+    sec.table([{"parameter": k, "value": v, "restart min": o.details["spread"][k]["min"],
+                "restart max": o.details["spread"][k]["max"]} for k, v in o.parameters.items()],
+              ["parameter", "value", "restart min", "restart max"])
+    if o.message:
+        sec.warning(o.message)
+
+
+def _verify(sec: Section, s: VerifySummary, config: Config) -> None:
+    rows = [{"code": f.code, "parameter": f.name, "value": s.parameters.get(f.name, f.default),
+             "source": "calibrated" if f.name in s.parameters else
+             "measured (config default)" if f.code in config.measured else "config default"}
+            for f in config.space.factors]
+    sec.p(f"Calibrated parameter set (optimum of {Path(s.source).name}, model {s.model}; the "
+          "factors not calibrated stay at their defaults):")
+    sec.table(rows, ["code", "parameter", "value", "source"])
+    if s.mean_angle_deg is not None:
+        sec.key(f"At the calibrated parameters, {s.n_ok} fresh seeds give {s.mean_angle_deg:.2f} +- "
+                f"{s.sd_angle_deg:.2f} deg, {s.relative_error_percent:.2f} % from the target "
+                f"{s.target_angle_deg:g} deg (model predicted {fmt(s.predicted_angle_deg)}).")
+    sec.table([{"seed": r.seed, "status": r.status, "angle_deg": r.angle_deg, "reason": r.reason}
+               for r in s.runs], ["seed", "status", "angle_deg", "reason"])
+
+
+def _bo(sec: Section, s: BOSummary) -> None:
+    rep = s.noise["replicate_pooled_sd_deg"]
+    sec.key(f"{s.simulations_used} simulations (budget {s.budget}), "
+            f"{'verified' if s.success else 'NOT verified'} within {s.tolerance_deg:.3f} deg. Noise: GP "
+            f"{s.noise['gp_white_noise_sd_deg']:.3f} deg, replicates "
+            + (f"{rep:.3f} deg over {s.noise['replicate_df']} df" if rep is not None else "none") + ".")
+    v = s.verification
+    if v:
+        _params_table(sec, v["parameters"])
+        ci = v.get("ci95_deg")
+        sec.p(f"Verified {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {v['n']} seeds "
+              f"(GP predicted {v['predicted_angle_deg']:.2f})"
+              + (f"; 95 % interval of the mean {ci[0]:.2f}-{ci[1]:.2f} deg, which "
+                 + ("contains" if v["target_in_ci95"] else "does not contain")
+                 + f" the target {s.target_angle_deg:g}" if ci else "") + ".")
+    d = s.verification_design
+    if d and d["seeds_needed"] > d["max_verify"]:
+        sec.warning(f"at a noise sd of {d['noise_sd_deg']:.2f} deg a verified mean within "
+                    f"+-{d['tolerance_deg']:.2f} deg needs about {d['seeds_needed']} seeds; a set of "
+                    f"{d['max_verify']} (campaign.bo_max_verify, --max-verify) resolves about "
+                    f"+-{d['resolvable_deg']:.2f} deg")
+    ident = s.identifiability
+    if ident.get("ranges"):
+        span = ident.get("span_percent", {})
+        sec.p("Parameter sets predicted to hit the target (" + ident["rule"] + "): "
+              + ", ".join(f"{k} {a:.4g}-{b:.4g}" + (f" ({span[k]:.1f} % of its range)" if k in span else "")
+                          for k, (a, b) in ident["ranges"].items()) + ".")
+        free = [k for k, pct in span.items() if pct > 80]
+        if free:
+            sec.p(f"Not identifiable at this noise (the target set spans most of their range): "
+                  f"{', '.join(free)}; their values come from the rule above.")
+
+
+def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
+    """Everything the report templates show, from the stage folders present."""
+    d = Path(campaign_dir)
+    runs = _stored_runs(d)
+    inputs = Section("Inputs")
+    inputs.table([{"code": f.code, "name": f.name, "low": f.low, "high": f.high, "default": f.default}
+                  for f in config.space.factors], ["code", "name", "low", "high", "default"])
+    inputs.p(f"Straw: E {config.straw.youngs_modulus_pa:.3g} Pa; cylinder "
+             f"{config.apparatus.cylinder_inner_diameter_mm:g} x {config.apparatus.cylinder_height_mm:g} mm "
+             f"lifted at {config.apparatus.lift_speed_m_s:g} m/s.")
+    for line in (_fidelity_line(config, runs), _density_line(config, runs)):
+        if line:
+            inputs.p(line)
+    sections = [inputs]
+    failed_runs: list[dict[str, Any]] = []
+    for stage, title, cls in STAGES:
+        sdir = d / stage
+        if not cls.exists(sdir) and (d / f"{stage}.failed").is_dir():
+            sdir = d / f"{stage}.failed"  # the last attempt's runs, whose analysis failed
+        table_name = "history.csv" if stage == "bo" else "results.csv"
+        rows = _csv_rows(sdir / table_name)
+        for r in rows:
+            if r.get("status") not in ("ok", "replayed", None):
+                failed_runs.append({"stage": stage, "run": r.get("run", r.get("simulation")),
+                                    "status": r.get("status"), "reason": str(r.get("reason", ""))[:200]})
+        sec = Section(title)
+        sections.append(sec)
+        if not cls.exists(sdir):
+            sec.p(f"its analysis did not complete; the runs are in {sdir.name}/{table_name} and failed "
+                  "runs are listed below." if rows else "not run.")
+            continue
+        try:
+            s = cls.read(sdir)
+        except StrawcalError as exc:
+            sec.warning(str(exc))
+            continue
+        if isinstance(s, PBSummary):
+            _pb(sec, s, sdir)
+        elif isinstance(s, SteepestSummary):
+            _steepest(sec, s, sdir)
+        elif isinstance(s, CCDSummary):
+            _ccd(sec, s, sdir)
+        elif isinstance(s, SurrogateSummary):
+            _surrogates(sec, s, sdir)
+        elif isinstance(s, VerifySummary):
+            _verify(sec, s, config)
+        elif isinstance(s, BOSummary):
+            _bo(sec, s)
+        for png in sorted(sdir.glob("*.png")):
+            sec.figure((Path("..") / stage / png.name).as_posix(), png.stem.replace("_", " "))
+    failed = Section("Failed runs")
+    if failed_runs:
+        failed.table(failed_runs, ["stage", "run", "status", "reason"])
+    else:
+        failed.p("none.")
+    sections.append(failed)
+    return {"title": f"strawcal calibration report: {d.resolve().name}",
+            "target_angle_deg": config.campaign.target_angle_deg, "config_source": config.source,
+            "cohesion": CONVERSION_TEXT, "sections": sections}
+
+
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FunctionLoader(
+            lambda name: resources.files("strawcal_templates").joinpath(name).read_text()),
+        autoescape=jinja2.select_autoescape(enabled_extensions=("html.j2",), default=False),
+        undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
+        keep_trailing_newline=True)
+
+
+def write_report(config: Config, campaign_dir: Path) -> Path:
+    """report/report.md and report/report.html from the stage folders present."""
+    out = Path(campaign_dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = report_context(config, campaign_dir)
+    env = _environment()
+    atomic_write_text(out / "report.html", env.get_template("report.html.j2").render(**ctx))
+    atomic_write_text(out / "report.md", env.get_template("report.md.j2").render(**ctx))
+    return out / "report.md"

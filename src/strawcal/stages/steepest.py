@@ -1,0 +1,110 @@
+"""Steepest ascent from the screening result (paper section 3.2, Table 8): the path, its
+runs and the CCD region around the best step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..campaign import Evaluator
+from ..config import Config
+from ..design.doe import steepest_ascent_path
+from ..errors import AnalysisError
+from ..responses import read_responses
+from .artifacts import PBSummary, SteepestSummary
+from .common import atomic_stage, line_plot, write_csv
+from .pb import screened_space
+from .tables import design_frame, replay_table, results_table, simulate_design
+
+MIN_SURFACE_FACTORS = 2  # a CCD needs at least two factors (strawcal.design.doe.central_composite)
+
+
+def choose_factors(pb: PBSummary, factors: list[str] | None) -> tuple[list[str], str]:
+    """The factors to follow and why: ``factors`` if given, else PB's significant ones (the
+    largest effects when fewer than a response surface needs)."""
+    if factors:
+        return factors, "named with --factors"
+    if not pb.significant:
+        chosen = pb.ranking[:3]
+        return chosen, (f"no factor was significant at p < {pb.alpha}; following the three "
+                        f"largest effects {', '.join(chosen)}")
+    if len(pb.significant) < MIN_SURFACE_FACTORS:
+        extra = [c for c in pb.ranking if c not in pb.significant]
+        chosen = list(pb.significant) + extra[:MIN_SURFACE_FACTORS - len(pb.significant)]
+        return chosen, (f"only {', '.join(pb.significant)} was significant at p < {pb.alpha}; a "
+                        f"response surface needs {MIN_SURFACE_FACTORS} factors, so the next largest "
+                        f"effect joins it: {', '.join(chosen)}")
+    return list(pb.significant), f"the PB stage's significant factors at p < {pb.alpha}"
+
+
+@atomic_stage
+def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
+                 factors: list[str] | None = None, responses: Path | None = None, coded: bool = False,
+                 evaluator: Evaluator | None = None, mode: str = "paper",
+                 n_steps: int | None = None) -> SteepestSummary:
+    """Steepest ascent from the PB result (paper section 3.2, Table 8)."""
+    out_dir = Path(out_dir)
+    target = config.campaign.target_angle_deg
+    n_steps = n_steps or config.campaign.steepest_steps
+    if n_steps < 2:
+        raise AnalysisError(f"--steps {n_steps}: a steepest-ascent path needs at least 2 steps")
+    effects: dict[str, float] = {}
+    choice = "named with --factors"
+    full_space = config.space
+    if pb_dir is not None and PBSummary.exists(pb_dir):
+        pb = PBSummary.read(pb_dir)
+        effects = {k: float(v) for k, v in pb.effects.items()}
+        factors, choice = choose_factors(pb, factors)
+        full_space = screened_space(config, pb)
+    if not factors:
+        raise AnalysisError("no factors to follow: run `strawcal run-pb` first (its significant "
+                            "factors are followed) or name them with --factors (e.g. C,E,G)")
+    space = full_space.subset(factors)
+    if responses is not None:
+        resp = read_responses(responses, space, coded=coded)
+        table = replay_table(space, resp.natural, resp.coded, resp.angle)
+        path_nat = resp.natural.to_numpy(float)
+        dropped_rows = [f"{d}: empty angle" for d in resp.dropped]
+        if len(path_nat) < 2:
+            raise AnalysisError(f"{responses} holds {len(path_nat)} step(s) with an angle; a path needs "
+                                "at least 2")
+    else:
+        if evaluator is None:
+            raise AnalysisError("steepest needs either --responses or a simulator")
+        eff = np.array([effects.get(c, 1.0) for c in space.codes])
+        coded_path = steepest_ascent_path(eff, n_steps, mode)
+        design = design_frame(space, coded_path)
+        design.insert(0, "step", np.arange(1, len(design) + 1))
+        path_nat = space.to_natural(coded_path)
+        write_csv(out_dir / "design.csv", design)
+        results = simulate_design(config, space, path_nat, evaluator, "steepest ascent")
+        table = results_table(design, results)
+        dropped_rows = []
+    table["relative_error_percent"] = (table["angle"] - target).abs() / target * 100
+    write_csv(out_dir / "results.csv", table)
+    good = table["angle"].notna()
+    if not good.any():
+        raise AnalysisError("every steepest-ascent run failed; see results.csv for the reasons")
+    best = int(table.loc[good, "relative_error_percent"].idxmin())
+    center = path_nat[best]
+    spacing = np.abs(np.diff(path_nat, axis=0))
+    half = 0.5 * spacing[min(best, len(spacing) - 1)]  # the paper: +-1 half-way to the neighbours
+    for j, f in enumerate(space.factors):
+        if half[j] <= 0:
+            raise AnalysisError(f"factor {f.code} does not change along the path; drop it")
+    line_plot(table.index + 1, {"simulated angle": table["angle"]}, "step", "angle (deg)",
+              "Steepest ascent", out_dir / "steepest.png", hline=target)
+    summary = SteepestSummary(
+        source=str(responses) if responses else "simulated", target_angle_deg=target,
+        factors=space.codes, mode=mode, factor_choice=choice, best_step=best + 1,
+        best_angle_deg=float(table.loc[best, "angle"]),
+        best_relative_error_percent=float(table.loc[best, "relative_error_percent"]),
+        at_path_end=best in (0, len(table) - 1),
+        ccd_region={c: {"center": float(center[j]), "half_range": float(half[j])}
+                    for j, c in enumerate(space.codes)},
+        steps=table[[*space.codes, "angle", "relative_error_percent", "status"]].to_dict("records"),
+        dropped=dropped_rows + [f"step {i + 1}: {table.loc[i, 'status']}" for i in
+                                np.flatnonzero(~good.to_numpy())])
+    summary.write(out_dir)
+    return summary

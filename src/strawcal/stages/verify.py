@@ -1,0 +1,44 @@
+"""Verification: the calibrated optimum simulated with fresh seeds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..campaign import Evaluator
+from ..config import Config
+from ..errors import AnalysisError
+from .artifacts import RunStatus, VerifyRun, VerifySummary, read_optimum
+from .common import atomic_stage
+
+
+@atomic_stage
+def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evaluator,
+               n_seeds: int | None = None) -> VerifySummary:
+    """Simulate an optimum with fresh seeds; mean, sd and relative error to the target.
+
+    ``ccd_dir`` is a CCD, PSO-BP (the recommended surrogate's optimum) or BO stage folder.
+    """
+    opt, _ = read_optimum(ccd_dir)
+    if not opt.reachable:
+        raise AnalysisError(f"nothing to verify: {opt.message or 'no optimum'}")
+    n = n_seeds or config.campaign.verification_seeds
+    if n < 1:
+        raise AnalysisError(f"--seeds {n}: a verification needs at least one seed")
+    seeds = [config.campaign.seed + 1000 + i for i in range(n)]  # fresh: not the design's seed
+    results = evaluator.evaluate([opt.parameters] * n, seeds, "verification")
+    angles = np.array([r["angle_deg"] for r in results if r["status"] == RunStatus.OK
+                       and r.get("angle_deg") is not None], float)
+    target = config.campaign.target_angle_deg
+    mean = float(angles.mean()) if angles.size else None
+    summary = VerifySummary(
+        source=str(ccd_dir), model=opt.model, parameters=opt.parameters, seeds=seeds,
+        target_angle_deg=target, predicted_angle_deg=opt.predicted_angle_deg,
+        runs=[VerifyRun(r["seed"], RunStatus.of(r["status"]), r.get("angle_deg"), r.get("reason", ""),
+                        r.get("run_dir", "")) for r in results],
+        n_ok=int(angles.size), mean_angle_deg=mean,
+        sd_angle_deg=(float(angles.std(ddof=1)) if angles.size > 1 else 0.0) if angles.size else None,
+        relative_error_percent=abs(mean - target) / target * 100 if mean is not None else None)
+    summary.write(out_dir)
+    return summary
