@@ -12,10 +12,10 @@ from pathlib import Path
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
 from strawcal.stages.bo import run_bo
-from strawcal.stages.verify import run_verify
 from strawcal.stages.ccd import run_ccd
 from strawcal.stages.pb import run_pb
 from strawcal.stages.steepest import run_steepest
+from strawcal.stages.verify import run_verify
 
 BACKEND = "python:strawcal.standin:paper_response"
 
