@@ -1,0 +1,217 @@
+"""Every command against a table of bad inputs: the exit code, the message, no traceback,
+and nothing half-written. Cheap cases only: nothing here starts LIGGGHTS."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from strawcal_cli.main import main
+
+PAPER = Path(__file__).resolve().parents[1] / "src" / "strawcal" / "data" / "paper"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Bad (and a few good) input files, made once."""
+    d = tmp_path_factory.mktemp("bad")
+    t6 = pd.read_csv(PAPER / "table6_pb.csv")
+    t6.rename(columns={"G": "jkr_surface_enrgy"}).to_csv(d / "misnamed.csv", index=False)
+    t6.assign(rolling_friction_straw_straw=t6["C"]).to_csv(d / "repeated.csv", index=False)
+    (d / "header.csv").write_text("run,A,B,C,D,E,F,G,angle\n")
+    t6.assign(A=t6["A"] * 2).to_csv(d / "beyond.csv", index=False)
+    t6.assign(angle=[np.inf] + list(t6["angle"][1:])).to_csv(d / "inf.csv", index=False)
+    (d / "binary.csv").write_bytes(bytes(range(256)) * 4)
+    t10 = pd.read_csv(PAPER / "table10_ccd.csv")
+    t10.assign(Cc=t10["Cc"] * 2).to_csv(d / "ccd_beyond.csv", index=False)
+    (d / "invalid.toml").write_text("[campaign\nname = 1\n")
+    (d / "outside.toml").write_text("[parameters.jkr_surface_energy]\ndefault = 0.5\n")
+    (d / "cycle_a.toml").write_text('base = "cycle_b.toml"\n')
+    (d / "cycle_b.toml").write_text('base = "cycle_a.toml"\n')
+    (d / "base_num.toml").write_text("base = 5\n")
+    (d / "notamodel.pt").write_text("not a torch file")
+    (d / "text.csv").write_text("C,E,G\na,b,c\n")
+    (d / "fr.csv").write_text("angle_deg,pair,type\n80,straw-straw,static\n")  # tan 80 = 5.7 > 0.62
+    (d / "part.toml").write_text("[campaign]\nname = \"part\"\n")
+    import cv2
+    cv2.imwrite(str(d / "tiny.png"), np.full((8, 8), 200, np.uint8))
+    pile = np.full((120, 200), 230, np.uint8)
+    for row in range(40, 110):
+        half = int((row - 40) * 1.2)
+        pile[row, 100 - half:100 + half] = 40
+    cv2.imwrite(str(d / "pile.png"), pile)
+    (d / "emptydir").mkdir()
+    (d / "corrupt").mkdir()
+    (d / "corrupt" / "summary.json").write_text("{not json")
+    (d / "oldschema").mkdir()
+    (d / "oldschema" / "summary.json").write_text(json.dumps({"stage": "ccd", "optimum": {}}))
+    camp = d / "camp_broken"
+    (camp / "verify").mkdir(parents=True)
+    (camp / "verify" / "summary.json").write_text("[1, 2")
+    return d
+
+
+CASES = [
+    # (args, exit code, message fragment); {d} is the folder of the files above
+    (["simulate", "--fidelity", "nope"], 2, "unknown fidelity 'nope'"),
+    (["simulate", "--set", "G=abc"], 2, "not a finite number"),
+    (["simulate", "--config", "{d}/missing.toml"], 2, "does not exist"),
+    (["simulate", "--config", "{d}/invalid.toml"], 2, "is not valid TOML"),
+    (["simulate", "--config", "{d}/outside.toml"], 2, "lies outside its design range [0.01, 0.2]"),
+    (["simulate", "--config", "{d}/cycle_a.toml"], 2, "makes a cycle of configs"),
+    (["simulate", "--config", "{d}/base_num.toml"], 2, 'must be "embedded", "none" or the path'),
+    (["config", "--config", "{d}/invalid.toml"], 2, "is not valid TOML"),
+    (["measure", "{d}/missing.png"], 2, "does not exist"),
+    (["measure", "{d}/tiny.png"], 4, "needs at least 16x16 px"),
+    (["measure", "{d}/pile.png", "--overlay", "{d}/nodir/o.png"], 2, "does not exist"),
+    (["measure", "{d}/pile.png", "--roi", "1,2"], 2, "four whole numbers"),
+    (["measure", "{d}/pile.png", "--band", "x"], 2, "two fractions"),
+    (["measure", "{d}/pile.png", "--mm-per-px", "1", "--reference-mm", "9"], 2, "not both"),
+    (["run-pb", "--responses", "{d}/misnamed.csv", "--out", "{d}/out1"], 2,
+     "column 'jkr_surface_enrgy' matches no factor (did you mean 'jkr_surface_energy'?)"),
+    (["run-pb", "--responses", "{d}/repeated.csv", "--out", "{d}/out2"], 2,
+     "columns 'C' and 'rolling_friction_straw_straw' both give"),
+    (["run-pb", "--responses", "{d}/header.csv", "--out", "{d}/out3"], 2, "has a header but no rows"),
+    (["run-pb", "--responses", "{d}/binary.csv", "--out", "{d}/out4"], 2, ""),
+    (["run-pb", "--responses", "{d}/inf.csv", "--coded", "--out", "{d}/out5"], 2, "the angle is infinite on line 2"),
+    (["run-pb", "--responses", "{d}/beyond.csv", "--coded", "--out", "{d}/out6"], 2, "lies outside +-1"),
+    (["run-pb", "--responses", str(PAPER / "table6_pb.csv"), "--coded", "--alpha", "1.5", "--out", "{d}/out7"],
+     2, "must lie in (0, 1)"),
+    (["run-pb", "--responses", str(PAPER / "table6_pb.csv"), "--coded", "--jobs", "2", "--out", "{d}/out8"],
+     2, "--jobs only apply when simulating"),
+    (["run-pb", "--responses", str(PAPER / "table6_pb.csv"), "--coded", "--out", "/dev/null/x"], 2, ""),
+    (["run-pb", "--set", "G=0.1"], 2, "makes no sense here"),
+    (["steepest", "--responses", str(PAPER / "table8_steepest_ascent.csv"), "--steps", "1"], 2,
+     "Invalid value for '--steps'"),
+    (["steepest", "--from", "{d}/emptydir", "--backend", "python:strawcal.standin:paper_response",
+      "--name", "{d}/c1"], 5, "no factors to follow"),
+    (["steepest", "--from", "{d}/corrupt", "--backend", "python:strawcal.standin:paper_response",
+      "--name", "{d}/c2"], 2, "cannot be read as a summary"),
+    (["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--coded", "--factors", "C,E,G",
+      "--target", "nan", "--out", "{d}/out9"], 5, "must be a finite angle"),
+    (["ccd", "--responses", "{d}/ccd_beyond.csv", "--coded", "--factors", "C,E,G", "--out", "{d}/out10"],
+     2, "lies outside +-1.732"),
+    (["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--region", "axial"], 2, "Invalid value"),
+    (["ccd", "--scheduler", "tcp://x:1", "--factors", "C,E"], 2, "needs --executor dask"),
+    (["pso-bp", "--hidden", "0", "--responses", str(PAPER / "table10_ccd.csv")], 2, "layer sizes 1-256"),
+    (["pso-bp", "--responses", str(PAPER / "table10_ccd.csv"), "--factors", "C,E,G", "--target", "inf",
+      "--out", "{d}/out11"], 5, "must be a finite angle"),
+    (["pso-bp", "--responses", str(PAPER / "table10_ccd.csv"), "--factors", "C,C", "--out", "{d}/out12"],
+     2, "names a factor twice"),
+    (["predict", "{d}/notamodel.pt", "G=1"], 2, "is not a strawcal PSO-BP model file"),
+    (["predict", "{d}/missing.pt", "G=1"], 2, "does not exist"),
+    (["verify", "--from", "{d}/emptydir", "--name", "{d}/c3"], 2, "results not found"),
+    (["verify", "--from", "{d}/oldschema", "--name", "{d}/c4"], 2, "written by another strawcal version"),
+    (["verify", "--responses", "x.csv"], 2, "No such option '--responses'"),
+    (["calibrate", "--coded"], 2, "No such option '--coded'"),
+    (["calibrate", "--target", "nan", "--backend", "python:strawcal.standin:paper_response",
+      "--name", "{d}/c5"], 5, "must be a finite angle"),
+    (["calibrate", "--tolerance-percent", "-1", "--backend", "python:strawcal.standin:paper_response",
+      "--name", "{d}/c6"], 5, "must be a positive number"),
+    (["report", "--out", "{d}/nocampaign"], 2, "no campaign at"),
+    (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),
+    (["lab", "{d}/fr.csv", "--into", "{d}/part.toml"], 2,
+     "the measured values would make an invalid config, so nothing was written"),
+    (["materials", "list", "--db", "{d}/nodir/m.sqlite"], 2, "does not exist"),
+    (["materials", "list", "--db", "{d}/emptydir"], 2, "is a directory"),
+    (["materials", "show", "wheat_straw", "--db", "{d}/none.sqlite"], 2, "no material database"),
+    (["materials", "add", "--from-campaign", "{d}/camp_broken", "--db", "{d}/m.sqlite"], 2,
+     "cannot be read as a summary"),
+]
+
+
+@pytest.mark.parametrize("args,code,fragment", CASES, ids=[" ".join(c[0][:3]) for c in CASES])
+def test_bad_input_gives_a_message_and_an_exit_code(files, args, code, fragment, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    before = (files / "part.toml").read_text()
+    argv = [a.replace("{d}", str(files)) for a in args]
+    r = CliRunner().invoke(main, argv)
+    out = r.output
+    assert r.exit_code == code, out
+    assert fragment in out, out
+    assert "Traceback" not in out and not isinstance(r.exception, AssertionError | TypeError | KeyError)
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    assert (files / "part.toml").read_text() == before  # a refused --into writes nothing
+    for o in files.glob("out[0-9]*"):
+        assert not (o / "summary.json").exists()  # a refused stage leaves no summary
+
+
+def test_a_config_holds_only_what_it_changes_and_config_prints_the_resolved_one(tmp_path):
+    import tomllib
+
+    from strawcal.config import load_config
+    part = tmp_path / "part.toml"
+    part.write_text('[parameters.jkr_surface_energy]\nhigh = 0.11\n\n[campaign]\nname = "mine"\n')
+    cfg = load_config(part)
+    assert cfg.space.factor("G").high == 0.11 and cfg.space.factor("G").low == 0.01
+    assert cfg.campaign.name == "mine" and cfg.apparatus.cylinder_inner_diameter_mm == 90
+    child = tmp_path / "child.toml"
+    child.write_text('base = "part.toml"\n[campaign]\ntarget_angle_deg = 40.0\n')
+    c2 = load_config(child)
+    assert c2.campaign.name == "mine" and c2.campaign.target_angle_deg == 40.0
+    assert "child.toml (on " in c2.source and "part.toml" in c2.source
+    r = CliRunner().invoke(main, ["config", "--config", str(child), "--set", "campaign.seed=7"])
+    assert r.exit_code == 0, r.output
+    doc = tomllib.loads(r.output)
+    assert doc["campaign"]["name"] == "mine" and doc["campaign"]["seed"] == 7
+    assert doc["parameters"]["jkr_surface_energy"]["high"] == 0.11
+    # the printed result is itself a complete config that loads to the same values
+    full = tmp_path / "full.toml"
+    full.write_text('base = "none"\n' + r.output)
+    assert load_config(full).document == load_config(child, {"campaign.seed": 7}).document
+    # a standalone file (base = "none") must hold every section
+    lone = tmp_path / "lone.toml"
+    lone.write_text('base = "none"\n[campaign]\nname = "x"\n')
+    r = CliRunner().invoke(main, ["simulate", "--config", str(lone)])
+    assert r.exit_code == 2 and "missing section [apparatus]" in r.output
+
+
+def test_every_accepted_option_is_read(tmp_path, monkeypatch):
+    """With STRAWCAL_CHECK_OPTIONS a command fails when it accepted an option it never read
+    (how `steepest --coded` used to be ignored). Each command runs once with every option."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("STRAWCAL_CHECK_OPTIONS", "1")
+    standin = "python:strawcal.standin:paper_response"
+    t8 = pd.read_csv(PAPER / "table8_steepest_ascent.csv")
+    space = {"C": (0.14, 0.29), "E": (0.43, 0.53), "G": (0.01, 0.11)}
+    coded = t8.copy()
+    for c, (lo, hi) in space.items():
+        coded[c] = (t8[c] - (lo + hi) / 2) / ((hi - lo) / 2)
+    coded.to_csv(tmp_path / "t8_coded.csv", index=False)
+    cfg = tmp_path / "g.toml"
+    cfg.write_text("[parameters.jkr_surface_energy]\nhigh = 0.11\n")
+    runs = [
+        ["run-pb", "--responses", str(PAPER / "table6_pb.csv"), "--coded", "--alpha", "0.1",
+         "--out", "pb", "--name", "x", "--config", str(cfg), "--set", "campaign.seed=1"],
+        ["steepest", "--responses", "t8_coded.csv", "--coded", "--from", "pb", "--out", "st",
+         "--factors", "C,E,G", "--mode", "paper", "--name", "x", "--config", str(cfg)],
+        ["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--coded", "--factors", "C,E,G",
+         "--target", "42.3", "--region", "factorial", "--out", "ccd", "--name", "x"],
+        ["pso-bp", "--responses", str(PAPER / "table10_ccd.csv"), "--coded", "--factors", "C,E,G",
+         "--target", "42.3", "--seed", "1", "--hidden", "7", "--trainer", "lm", "--out", "p",
+         "--name", "x", "--config", str(cfg), "--set", "campaign.seed=1"],
+        ["predict", "p/model.pt", "C=0.17", "E=0.45", "G=0.03"],
+        ["run-pb", "--backend", standin, "--fidelity", "quick", "--jobs", "2", "--executor", "local",
+         "--retry-failed", "--quiet", "--name", "sim", "--config", str(cfg)],
+        ["verify", "--from", "ccd", "--seeds", "2", "--backend", standin, "--name", "sim", "--jobs", "1",
+         "--out", "v", "--quiet", "--executor", "local", "--fidelity", "quick", "--retry-failed"],
+        ["calibrate", "--method", "bo", "--factors", "C,E,G", "--budget", "12", "--tolerance-percent", "50",
+         "--target", "42.3", "--max-verify", "3", "--backend", standin, "--name", "sim", "--out", "bo",
+         "--quiet", "--jobs", "2", "--fidelity", "quick", "--executor", "local", "--retry-failed",
+         "--config", str(cfg), "--set", "campaign.seed=3"],
+        ["report", "--name", "sim", "--config", str(cfg)],
+        ["config", "--config", str(cfg), "--set", "campaign.seed=2"],
+    ]
+    for argv in runs:
+        r = CliRunner().invoke(main, argv)
+        assert r.exit_code in (0, 3), (argv, r.output)
+        assert "internal: options" not in r.output, (argv, r.output)
+    st = json.loads((tmp_path / "st" / "summary.json").read_text())
+    # --coded was honoured: the coded path gives Table 8's natural levels back
+    steps = pd.DataFrame(st["steps"])
+    assert np.allclose(steps[["C", "E", "G"]].to_numpy(), t8[["C", "E", "G"]].to_numpy(), atol=1e-9)
+    assert json.loads((tmp_path / "ccd" / "summary.json").read_text())["design"]["search_shape"] == "cube"
+    shutil.rmtree(tmp_path / "runs", ignore_errors=True)

@@ -1,0 +1,151 @@
+"""Unit tests of the pieces other tests lean on: coded <-> natural scaling, run-id stability,
+the standing classification, the silhouette renderer and the HTML report."""
+
+import math
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from strawcal.config import load_config
+from strawcal.deck import RunSpec, run_id_for
+from strawcal.dump import Snapshot
+from strawcal.geometric import PileShape, is_standing
+from strawcal.render import measure_views, silhouette
+from strawcal.space import Factor, ParameterSpace
+
+PAPER = Path(__file__).resolve().parents[1] / "src" / "strawcal" / "data" / "paper"
+
+
+def test_coded_and_natural_scaling_round_trip():
+    space = ParameterSpace((Factor("C", "rolling_friction_straw_straw", "", 0.14, 0.29, 0.18),
+                            Factor("G", "jkr_surface_energy", "J/m2", 0.01, 0.11, 0.06)))
+    nat = space.to_natural(np.array([[-1, -1], [0, 0], [1, 1], [1.68179, -0.5]]))
+    assert nat[0].tolist() == [0.14, 0.01] and nat[2].tolist() == [0.29, 0.11]
+    assert nat[1] == pytest.approx([0.215, 0.06])
+    assert nat[3] == pytest.approx([0.215 + 1.68179 * 0.075, 0.06 - 0.025])
+    assert space.to_coded(nat) == pytest.approx(np.array([[-1, -1], [0, 0], [1, 1], [1.68179, -0.5]]))
+    # the same level reached by different arithmetic gives the same natural value (run ids)
+    narrowed = space.with_range("G", 0.01, 0.06)
+    assert narrowed.to_natural(np.array([[0, 1]]))[0, 1] == space.to_natural(np.array([[0, 0]]))[0, 1]
+    with pytest.raises(Exception, match="does not fit 2 factors"):
+        space.to_natural(np.zeros((1, 3)))
+
+
+def test_natural_pb_replay_is_coded_by_the_files_own_levels(config, tmp_path):
+    from strawcal.stages.pb import run_pb
+
+    coded = run_pb(config, tmp_path / "c", responses=PAPER / "table6_pb.csv", coded=True)
+    t6 = pd.read_csv(PAPER / "table6_pb.csv")
+    # natural levels on ranges unlike the config's: coded by the file, the effects are the same
+    nat = t6.copy()
+    for code in "ABCDEFG":
+        nat[code] = 10.0 + 0.5 * t6[code] if code != "G" else 0.5 + 0.25 * t6[code]
+    nat.to_csv(tmp_path / "nat.csv", index=False)
+    s = run_pb(config, tmp_path / "n", responses=tmp_path / "nat.csv")
+    assert s.effects == pytest.approx(coded.effects) and s.ranking == coded.ranking
+    assert "coded by the file's own low and high levels" in s.coding
+    assert s.factors["G"]["low"] == 0.25 and s.factors["G"]["high"] == 0.75
+
+
+def test_run_ids_depend_on_the_inputs_only(config, monkeypatch):
+    """A run's id hashes its resolved inputs; this golden id changes only when those do (the
+    template text is pinned here, so edits to the deck template are not what this guards)."""
+    import strawcal.deck as deck
+
+    monkeypatch.setattr(deck, "template_text", lambda: "pinned template")
+    cfg = load_config(overrides={"material.straw.density_mode": "particle"})
+    spec = RunSpec({"jkr_surface_energy": 0.05}, 7, "tiny")
+    rid = run_id_for(cfg, spec, "LIGGGHTS-PUBLIC 3.8.0")
+    assert rid == run_id_for(cfg, RunSpec({"jkr_surface_energy": 0.050000000000}, 7, "tiny"),
+                             "LIGGGHTS-PUBLIC 3.8.0")
+    assert rid != run_id_for(cfg, RunSpec({"jkr_surface_energy": 0.05}, 8, "tiny"), "LIGGGHTS-PUBLIC 3.8.0")
+    assert rid != run_id_for(cfg, spec, "LIGGGHTS-PUBLIC 3.9.0")
+    # options that do not shape a run leave its id alone
+    other = load_config(overrides={"material.straw.density_mode": "particle", "campaign.name": "other",
+                                   "campaign.bo_budget": 99, "campaign.significance_level": 0.05})
+    assert run_id_for(other, spec, "LIGGGHTS-PUBLIC 3.8.0") == rid
+    assert rid == "fbd1b4d43ff58dad"  # the stored run store's ids: change only on purpose
+
+
+@pytest.mark.parametrize("final,filled,wall,standing", [
+    (PileShape(0.10, 0.030), PileShape(0.11, 0.030), None, True),    # kept height and footprint
+    (PileShape(0.10, 0.060), PileShape(0.11, 0.030), 80.0, True),    # spread but near-vertical walls
+    (PileShape(0.10, 0.060), PileShape(0.11, 0.030), 45.0, False),   # spread with a repose slope
+    (PileShape(0.05, 0.030), PileShape(0.11, 0.030), 85.0, False),   # lost half its height
+    (PileShape(0.088, 0.030), PileShape(0.11, 0.030), None, False),  # exactly 80 %: collapsed
+])
+def test_standing_classification(final, filled, wall, standing):
+    assert is_standing(final, filled, 0.0315, wall) is standing
+
+
+def _cone(angle_deg, base_radius, r, rng):
+    h = base_radius * math.tan(math.radians(angle_deg))
+    p = rng.uniform([-base_radius, -base_radius, 0], [base_radius, base_radius, h], (60000, 3))
+    inside = p[:, 2] + r <= (base_radius - np.hypot(p[:, 0], p[:, 1])) * math.tan(math.radians(angle_deg))
+    p = p[inside & (p[:, 2] >= r)][:6000]
+    return Snapshot(0, {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "radius": np.full(len(p), r)})
+
+
+def test_silhouette_renders_at_scale_and_measures_a_cone_of_known_slope():
+    one = Snapshot(0, {"x": np.array([0.0]), "y": np.array([0.0]), "z": np.array([0.002]),
+                       "radius": np.array([0.002])})
+    img = silhouette(one, 0.0, mm_per_px=0.25)
+    dark = np.argwhere(img < 128)
+    assert np.ptp(dark[:, 1]) + 1 == pytest.approx(16, abs=1) and np.ptp(dark[:, 0]) + 1 == pytest.approx(16, abs=1)
+    assert img[-19:].min() == 220  # nothing drawn below the plate (row -20 is z = 0)
+    rng = np.random.default_rng(3)
+    for true in (32.0, 45.0):
+        got = measure_views(_cone(true, 0.08, 0.002, rng), None, n_views=4)["angle_deg"]
+        assert got == pytest.approx(true, abs=3.0), (true, got)
+
+
+class _Html(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.h2, self.imgs, self.tables, self.stack = [], [], 0, []
+
+    def handle_starttag(self, tag, attrs):
+        if tag not in ("img", "meta", "br"):  # void elements have no end tag
+            self.stack.append(tag)
+        if tag == "img":
+            self.imgs.append(dict(attrs)["src"])
+        self.tables += tag == "table"
+
+    def handle_endtag(self, tag):
+        assert self.stack and self.stack[-1] == tag, f"</{tag}> closes <{self.stack[-1:]}>"
+        self.stack.pop()
+
+    def handle_data(self, data):
+        if self.stack and self.stack[-1] == "h2":
+            self.h2.append(data.strip())
+
+
+def test_html_report_is_well_formed_and_says_what_the_markdown_says(config, tmp_path):
+    from strawcal.report import write_report
+    from strawcal.stages.ccd import run_ccd
+    from strawcal.stages.pb import run_pb
+    from strawcal.stages.psobp import run_pso_bp
+
+    d = tmp_path / "camp"
+    run_pb(config, d / "pb", responses=PAPER / "table6_pb.csv", coded=True)
+    run_ccd(config, d / "ccd", responses=PAPER / "table10_ccd.csv", coded=True, factors=["C", "E", "G"])
+    run_pso_bp(config, d / "pso-bp", ccd_dir=d / "ccd")
+    md = write_report(config, d).read_text()
+    html = (d / "report" / "report.html").read_text()
+    p = _Html()
+    p.feed(html.split("<body>", 1)[1].rsplit("</body>", 1)[0])
+    assert p.stack == []
+    assert p.h2 == ["Inputs", "Plackett-Burman screening", "Steepest ascent", "Central composite design",
+                    "Surrogates: RSM, PSO-BP, Gaussian process", "Verification", "Bayesian optimisation",
+                    "Failed runs"]
+    assert all((d / "report" / src).is_file() for src in p.imgs) and len(p.imgs) >= 8
+    assert p.tables == sum(line.startswith("|---") for line in md.splitlines()) and p.tables >= 5
+    import html as html_lib
+    assert "p &lt; 0.1" in html  # text is escaped, not pasted into the markup
+    text = html_lib.unescape(html).lower()
+    for sentence in ("Significant at p < 0.1: C, G, E", "stationary point", "one-standard-error rule"):
+        assert sentence.lower() in md.lower() and sentence.lower() in text
+    assert "rotatable, alpha 1.6818 (from the data)" in md
