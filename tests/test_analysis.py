@@ -92,7 +92,7 @@ def test_analytic_quadratic_is_recovered():
                 - 0.5 * x**2 + 0.25 * y**2)
     Xr = np.vstack([X, X])
     yv = f(Xr) + rng.normal(0, 0.05, len(Xr))
-    res = fit_rsm(pd.DataFrame(Xr, columns=["x", "y", "z"]), yv, np.zeros(3), np.ones(3))
+    res = fit_rsm(pd.DataFrame(Xr, columns=["x", "y", "z"]), yv)
     for k, v in truth.items():
         assert res.coefficients_coded[k] == pytest.approx(v, abs=0.05)
     assert kinds.count("centre") == 6 and kinds.count("axial") == 6 and kinds.count("factorial") == 8

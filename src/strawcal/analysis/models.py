@@ -19,6 +19,7 @@ import statsmodels.api as sm
 from scipy import stats
 
 from ..errors import AnalysisError
+from ..space import ParameterSpace
 
 ANOVA_COLUMNS = ["source", "sum_sq", "df", "mean_sq", "F", "p"]
 
@@ -131,8 +132,7 @@ class RSMResult:
     std_dev: float
     mean: float
     lack_of_fit: dict
-    centers: np.ndarray = field(repr=False)
-    halves: np.ndarray = field(repr=False)
+    space: ParameterSpace | None = field(repr=False)   # the coding; None: natural = coded
     model: object = field(repr=False, compare=False)
 
     def predict_coded(self, x: np.ndarray) -> np.ndarray:
@@ -140,7 +140,8 @@ class RSMResult:
         return X @ self.coefficients_coded.to_numpy()
 
     def predict_natural(self, x: np.ndarray) -> np.ndarray:
-        return self.predict_coded((np.atleast_2d(x) - self.centers) / self.halves)
+        x = np.atleast_2d(x)
+        return self.predict_coded(self.space.to_coded(x) if self.space is not None else x)
 
     def prediction_interval(self, x_coded: np.ndarray, alpha: float = 0.05) -> np.ndarray:
         """Rows (mean, pi_low, pi_high) of a new observation at coded points."""
@@ -158,8 +159,11 @@ class RSMResult:
         return "angle = " + " ".join(parts)
 
 
-def fit_rsm(coded: pd.DataFrame, y: np.ndarray, centers: np.ndarray, halves: np.ndarray) -> RSMResult:
-    """Fit the full quadratic in coded units; Design-Expert statistics (see module doc)."""
+def fit_rsm(coded: pd.DataFrame, y: np.ndarray, space: ParameterSpace | None = None) -> RSMResult:
+    """Fit the full quadratic in coded units; Design-Expert statistics (see module doc).
+
+    ``space`` codes the factors (its ``to_natural`` gives the natural-unit coefficients);
+    without it the coded levels are the natural ones."""
     names = list(coded.columns)
     y = np.asarray(y, float)
     terms = quadratic_terms(names)
@@ -209,19 +213,19 @@ def fit_rsm(coded: pd.DataFrame, y: np.ndarray, centers: np.ndarray, halves: np.
     # by the average standard error of prediction, sqrt(p * sigma^2 / n).
     adeq = float((yhat.max() - yhat.min()) / math.sqrt(p * mse / n)) if mse > 0 else math.inf
     coefs = pd.Series(model.params, index=["Intercept", *terms])
-    natural = _natural_coefficients(coded.to_numpy(float), y, names, centers, halves)
+    nat = space.to_natural(coded.to_numpy(float)) if space is not None else coded.to_numpy(float)
+    natural = _natural_coefficients(nat, y, names)
     return RSMResult(
         names=names, anova=anova, coefficients_coded=coefs, coefficients_natural=natural,
         r2=float(model.rsquared), adj_r2=float(model.rsquared_adj),
         pred_r2=float(1 - press / tss) if math.isfinite(press) else -math.inf, press=press,
         cv_percent=float(math.sqrt(mse) / y.mean() * 100), adeq_precision=adeq,
         std_dev=float(math.sqrt(mse)), mean=float(y.mean()), lack_of_fit=lof,
-        centers=np.asarray(centers, float), halves=np.asarray(halves, float), model=model)
+        space=space, model=model)
 
 
-def _natural_coefficients(coded, y, names, centers, halves) -> pd.Series:
+def _natural_coefficients(nat, y, names) -> pd.Series:
     """The same quadratic refitted on natural units (an exact reparametrisation)."""
-    nat = np.asarray(centers) + coded * np.asarray(halves)
     X = sm.add_constant(quadratic_matrix(nat, names).to_numpy(), has_constant="add")
     fit = sm.OLS(y, X).fit()
     return pd.Series(fit.params, index=["Intercept", *quadratic_terms(names)])

@@ -67,12 +67,9 @@ def pooled_replicate_sd(x: np.ndarray, y: np.ndarray) -> tuple[float | None, int
 
 def reference_point(space: ParameterSpace, measured: set[str]) -> tuple[np.ndarray, np.ndarray]:
     """Coded reference (measured values; centre elsewhere) and the weights of its coordinates."""
-    ref = np.zeros(len(space))
-    w = np.zeros(len(space))
-    for j, f in enumerate(space.factors):
-        if f.code in measured:
-            ref[j] = (f.default - f.center) / f.half_range
-            w[j] = 1.0
+    defaults = space.to_coded(np.array([[f.default for f in space.factors]]))[0]
+    w = np.array([1.0 if f.code in measured else 0.0 for f in space.factors])
+    ref = np.where(w > 0, defaults, 0.0)
     if not w.any():
         w[:] = 1.0
     return ref, w

@@ -165,9 +165,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     good, dropped = usable(table, n_terms + 1, "CCD")
     X = good[[f"{c}_coded" for c in space.codes]].copy()
     X.columns = space.codes
-    centers = np.array([f.center for f in space.factors])
-    halves = np.array([f.half_range for f in space.factors])
-    rsm = fit_rsm(X, good["angle"].to_numpy(), centers, halves)
+    rsm = fit_rsm(X, good["angle"].to_numpy(), space)
     write_csv(out_dir / "anova.csv", rsm.anova)
 
     info = design_of(X.to_numpy(float))

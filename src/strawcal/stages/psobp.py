@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from ..analysis.optimize import in_region
 from ..config import Config
 from ..design.doe import point_types
 from ..errors import AnalysisError, InputError
@@ -68,8 +69,13 @@ def _metrics(pred: np.ndarray, y: np.ndarray, idx: np.ndarray) -> dict[str, floa
 
 
 def invert(predict, lower: np.ndarray, upper: np.ndarray, target: float, *, restarts: int = 10,
-           seed: int = 0, settings: PSOSettings = PSOSettings()) -> dict[str, Any]:
-    """Second PSO over the inputs minimising (prediction - target)^2, with restarts."""
+           seed: int = 0, settings: PSOSettings = PSOSettings(), to_coded=None,
+           tol: float = 0.1) -> dict[str, Any]:
+    """Second PSO over the inputs minimising (prediction - target)^2, with restarts.
+
+    Of the restarts within ``tol`` of the target (they scatter along the target surface),
+    the one closest to the design centre (coded by ``to_coded``) is chosen: the same rule
+    as the CCD stage's optimum. With none within ``tol``, the closest prediction."""
     sols, hist = [], None
     for r in range(restarts):
         res = pso_minimize(lambda X: (predict(X) - target) ** 2, lower, upper, settings, rng=seed + r)
@@ -78,7 +84,12 @@ def invert(predict, lower: np.ndarray, upper: np.ndarray, target: float, *, rest
             hist = res.history
     sols = np.array(sols)
     preds = predict(sols)
-    best = int(np.argmin((preds - target) ** 2))
+    hits = np.abs(preds - target) <= tol
+    if hits.any() and to_coded is not None:
+        dist = np.linalg.norm(to_coded(sols), axis=1)
+        best = int(np.argmin(np.where(hits, dist, np.inf)))
+    else:
+        best = int(np.argmin((preds - target) ** 2))
     return {"x": sols[best], "predicted": float(preds[best]), "solutions": sols,
             "solution_predictions": preds, "history": hist}
 
@@ -123,21 +134,35 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
     recommended, losses = recommend(cv, y)
     full = {"rsm": fit_quadratic(x, y), "pso_bp": model.predict, "gp": gp_predictor(x, y, seed)}
 
-    inv_bp = invert(model.predict, lower, upper, target, seed=seed)
-    inv_rec = inv_bp if recommended == "pso_bp" else invert(full[recommended], lower, upper, target, seed=seed)
+    # the design the data come from (its alpha, from the data): where the fits are supported
+    from .ccd import design_of, infer_region, region_space
+    data_space = region_space(config, infer_region(pd.DataFrame(x, columns=codes)))
+    design = design_of(data_space.to_coded(x))
+    inv_bp = invert(model.predict, lower, upper, target, seed=seed, to_coded=data_space.to_coded)
+    inv_rec = inv_bp if recommended == "pso_bp" else invert(full[recommended], lower, upper, target,
+                                                             seed=seed, to_coded=data_space.to_coded)
 
     def optimum(inv, model_name) -> Optimum:
         sols = inv["solutions"]
         hits = abs(inv["predicted"] - target) <= 0.1
+        inside = bool(in_region(data_space.to_coded(inv["x"][None, :]), design["region_bound_coded"],
+                                design["region_shape"])[0])
+        notes = [] if hits else [
+            f"{model_name} cannot reach {target:g} deg inside the data's ranges; its closest "
+            f"prediction is {inv['predicted']:.2f} deg (a flat or noise-dominated fit: see the "
+            "cross-validation)"]
+        if not inside:
+            notes.append(f"the {model_name} optimum lies outside the {design['kind']} design's region "
+                         f"({'ball of radius' if design['region_shape'] == 'ball' else 'cube +-'} "
+                         f"{design['region_bound_coded']:.4g}, coded), inside the box of the data's "
+                         "ranges: the model is extrapolated there")
         return Optimum(
             model=model_name, reachable=True,  # its closest point is verified even off target
-            message="" if hits else (
-                f"{model_name} cannot reach {target:g} deg inside the data's ranges; its closest "
-                f"prediction is {inv['predicted']:.2f} deg (a flat or noise-dominated fit: see the "
-                "cross-validation)"),
+            message="; ".join(notes),
             parameters={n: float(v) for n, v in zip(names, inv["x"], strict=True)},
-            predicted_angle_deg=inv["predicted"], inside_design_region=True,
-            rule="inverse PSO (10 restarts) of (prediction - target)^2 inside the data's ranges",
+            predicted_angle_deg=inv["predicted"], inside_design_region=inside,
+            rule="inverse PSO (10 restarts) of (prediction - target)^2 inside the data's ranges; of the "
+                 "restarts within 0.1 deg of the target, the one closest to the design centre",
             details={"hits_target": bool(hits),
                      "predicted_by_models": {m: float(full[m](inv["x"][None, :])[0]) for m in full},
                      "restarts": len(sols),
