@@ -1,10 +1,8 @@
-"""Shared stage plumbing: output files, responses from runs, figures."""
+"""Shared stage plumbing: the staged output folder, CSV writing and figures."""
 
 from __future__ import annotations
 
 import functools
-import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -15,10 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ..errors import AnalysisError, InputError  # noqa: E402
-from ..store import atomic_write_json, atomic_write_text, json_safe, staged_dir  # noqa: E402
-
-SUMMARY = "summary.json"
+from ..store import atomic_write_text, staged_dir  # noqa: E402
 
 
 def atomic_stage(fn):
@@ -42,46 +37,6 @@ def failed_dir(out_dir: Path) -> Path:
 
 def write_csv(path: Path, df: pd.DataFrame) -> None:
     atomic_write_text(path, df.to_csv(index=False, float_format="%.10g"))
-
-
-def write_summary(out: Path, summary: dict[str, Any]) -> None:
-    atomic_write_json(out / SUMMARY, json_safe(summary))
-
-
-def read_summary(stage_dir: Path, stage: str) -> dict[str, Any]:
-    path = Path(stage_dir) / SUMMARY
-    if not path.is_file():
-        raise InputError(f"{stage} results not found at {str(path)!r}; run `strawcal {stage}` first "
-                         f"or point --from at its output directory")
-    return json.loads(path.read_text())
-
-
-def results_table(design: pd.DataFrame, results: list[dict]) -> pd.DataFrame:
-    """Design rows joined with run outcomes; ``angle`` is NaN unless the run is ok."""
-    rows = []
-    for (_, d), r in zip(design.iterrows(), results, strict=True):
-        ok = r["status"] == "ok" and r.get("angle_deg") is not None
-        rows.append({**d.to_dict(), "angle": r["angle_deg"] if ok else math.nan,
-                     "angle_sd": r.get("angle_sd_deg") if ok else math.nan,
-                     "status": r["status"], "reason": r.get("reason", ""),
-                     "run_id": r.get("run_id", ""), "seed": r.get("seed"),
-                     "run_dir": r.get("run_dir", "")})
-    return pd.DataFrame(rows)
-
-
-def usable(table: pd.DataFrame, need: int, what: str) -> tuple[pd.DataFrame, list[str]]:
-    """Rows with an angle, and the description of dropped rows; error if too few remain."""
-    bad = table[table["angle"].isna()]
-    dropped = [f"run {int(r['run'])}: {r['status']} ({str(r.get('reason', ''))[:160]})"
-               for _, r in bad.iterrows()]
-    good = table[table["angle"].notna()].reset_index(drop=True)
-    if len(good) == 0:
-        dirs = ", ".join(str(d) for d in bad.get("run_dir", [])[:3])
-        raise AnalysisError(f"every run of the {what} failed; see the logs in {dirs}")
-    if len(good) < need:
-        raise AnalysisError(f"only {len(good)} of {len(table)} {what} runs gave an angle; the "
-                            f"analysis needs at least {need}. Dropped: {'; '.join(dropped)}")
-    return good, dropped
 
 
 def savefig(fig, path: Path) -> None:
