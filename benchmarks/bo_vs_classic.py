@@ -27,11 +27,11 @@ def classical(cfg, d: Path, tol: float):
     run_steepest(cfg, d / "steepest", pb_dir=d / "pb", factors=["C", "E", "G"], evaluator=ev)
     ccd = run_ccd(cfg, d / "ccd", steepest_dir=d / "steepest", evaluator=ev)
     used = len(list((d / "runs").iterdir()))
-    if not ccd["optimum"].get("reachable"):
+    if not ccd.optimum.reachable:
         return used, None, False
     v = run_verify(cfg, d / "verify", ccd_dir=d / "ccd", evaluator=ev)
     used = len(list((d / "runs").iterdir()))
-    mean = v.get("mean_angle_deg")
+    mean = v.mean_angle_deg
     return used, mean, mean is not None and abs(mean - cfg.campaign.target_angle_deg) <= tol
 
 
@@ -49,12 +49,12 @@ def main():
             c_used, c_mean, c_ok = classical(cfg, Path(tmp) / "classic", tol)
             ev = Evaluator(cfg, Path(tmp) / "bo", backend=BACKEND, jobs=2)
             b = run_bo(cfg, Path(tmp) / "bo" / "bo", ev, factors=["C", "E", "G"], budget=40)
-        b_mean = b["verification"]["mean_angle_deg"] if b["verification"] else None
-        rows.append((s, c_used, c_mean, c_ok, b["simulations_used"], b_mean, b["success"]))
+        b_mean = b.verification["mean_angle_deg"] if b.verification else None
+        rows.append((s, c_used, c_mean, c_ok, b.simulations_used, b_mean, b.success))
         c_txt = "no optimum" if c_mean is None else f"{c_mean:.2f}"
         print(f"seed {s:2d}: classical {c_used:3d} sims, verified {c_txt} ({'ok' if c_ok else 'miss'}); "
-              f"bo {b['simulations_used']:3d} sims, verified "
-              f"{b_mean if b_mean is None else round(b_mean, 2)} ({'ok' if b['success'] else 'miss'})", flush=True)
+              f"bo {b.simulations_used:3d} sims, verified "
+              f"{b_mean if b_mean is None else round(b_mean, 2)} ({'ok' if b.success else 'miss'})", flush=True)
     c_need = [r[1] if r[3] else float("inf") for r in rows]
     b_need = [r[4] if r[6] else float("inf") for r in rows]
     print(f"\nmedian simulations to a verified mean within 0.42 deg over {len(rows)} seeds "

@@ -48,6 +48,9 @@ def files(tmp_path_factory):
     (d / "corrupt" / "summary.json").write_text("{not json")
     (d / "oldschema").mkdir()
     (d / "oldschema" / "summary.json").write_text(json.dumps({"stage": "ccd", "optimum": {}}))
+    from strawcal.config import load_config
+    from strawcal.stages.psobp import run_pso_bp
+    run_pso_bp(load_config(), d / "p", responses=PAPER / "table10_ccd.csv", factors=["C", "E", "G"])
     camp = d / "camp_broken"
     (camp / "verify").mkdir(parents=True)
     (camp / "verify" / "summary.json").write_text("[1, 2")
@@ -103,6 +106,10 @@ CASES = [
      2, "names a factor twice"),
     (["predict", "{d}/notamodel.pt", "G=1"], 2, "is not a strawcal PSO-BP model file"),
     (["predict", "{d}/missing.pt", "G=1"], 2, "does not exist"),
+    (["predict", "{d}/p/model.pt", "--csv", "{d}/missing.csv"], 2, "not a readable CSV"),
+    (["predict", "{d}/p/model.pt", "--csv", "{d}/text.csv"], 2, "line 2 holds a value that is not a finite number"),
+    (["predict", "{d}/p/model.pt", "Q=1", "C=1", "E=1", "G=1"], 2, "'Q' is not an input of this model"),
+    (["predict", "{d}/p/model.pt", "C=x", "E=1", "G=1"], 2, "every input must be a finite number"),
     (["verify", "--from", "{d}/emptydir", "--name", "{d}/c3"], 2, "results not found"),
     (["verify", "--from", "{d}/oldschema", "--name", "{d}/c4"], 2, "written by another strawcal version"),
     (["verify", "--responses", "x.csv"], 2, "No such option '--responses'"),
@@ -215,3 +222,49 @@ def test_every_accepted_option_is_read(tmp_path, monkeypatch):
     assert np.allclose(steps[["C", "E", "G"]].to_numpy(), t8[["C", "E", "G"]].to_numpy(), atol=1e-9)
     assert json.loads((tmp_path / "ccd" / "summary.json").read_text())["design"]["search_shape"] == "cube"
     shutil.rmtree(tmp_path / "runs", ignore_errors=True)
+
+
+def test_every_accepted_option_is_read_by_the_other_commands(files, tmp_path, monkeypatch):
+    """simulate (on the fake LIGGGHTS), measure, campaign, lab and materials, each with every
+    option, under STRAWCAL_CHECK_OPTIONS."""
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    wrapper = tmp_path / "bin" / "liggghts"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f'#!/bin/sh\nexec {sys.executable} {root / "tests" / "fake_liggghts.py"} "$@"\n')
+    wrapper.chmod(0o755)
+    monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(wrapper))
+    monkeypatch.setenv("FAKE_LIGGGHTS_STATE", str(tmp_path / "calls.txt"))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("STRAWCAL_CHECK_OPTIONS", "1")
+    standin = "python:strawcal.standin:paper_response"
+    (tmp_path / "bd.csv").write_text("density_kg_m3\n40\n41\n42\n")
+    (tmp_path / "my.toml").write_text("[campaign]\nname = \"mine\"\n")
+    runs = [
+        ["simulate", "--fidelity", "tiny", "--seed", "3", "--out", "sim", "--no-views", "--json",
+         "--set", 'material.straw.density_mode="particle"', "--set", "G=0.05", "--config", "my.toml"],
+        ["measure", str(files / "pile.png"), "--roi", "0,0,200,120", "--mm-per-px", "0.5", "--threshold",
+         "otsu", "--polarity", "dark", "--band", "0.2,0.8", "--base-row", "109", "--overlay", "ov.png",
+         "--json"],
+        ["measure", str(files / "pile.png"), "--reference-mm", "100"],
+        ["campaign", "--method", "classic", "--backend", standin, "--name", "camp", "--out", "camp",
+         "--jobs", "2", "--fidelity", "quick", "--executor", "local", "--retry-failed", "--quiet",
+         "--config", "my.toml", "--set", "campaign.seed=5"],
+        ["lab", "bd.csv", "--kind", "bulk_density", "--into", "my.toml", "--json"],
+        ["materials", "add", "--from-campaign", "camp", "--name", "mine", "--db", "m.sqlite",
+         "--config", "my.toml", "--set", "campaign.seed=5"],
+        ["materials", "list", "--db", "m.sqlite"],
+        ["materials", "show", "mine", "--db", "m.sqlite"],
+        ["materials", "export", "mine", "--format", "csv", "--set", "SET_ID", "--out", "mine.csv", "--db", "m.sqlite"],
+    ]
+    set_id = ""
+    for argv in runs:
+        r = CliRunner().invoke(main, [set_id if a == "SET_ID" else a for a in argv])
+        assert r.exit_code == 0, (argv, r.output)
+        assert "internal: options" not in r.output, (argv, r.output)
+        if argv[:2] == ["materials", "add"]:
+            set_id = r.output.split("added parameter set ")[1].split()[0]
+    assert json.loads((tmp_path / "sim" / "result.json").read_text())["parameters"]["jkr_surface_energy"] == 0.05
+    assert not (tmp_path / "sim" / "views").exists()  # --no-views was honoured
+    assert (tmp_path / "ov.png").is_file() and (tmp_path / "mine.csv").read_text().startswith("parameter,value")
+    assert "bulk_density_kg_m3 = 41" in (tmp_path / "my.toml").read_text()
