@@ -46,8 +46,10 @@ $(DIR)/ccd/summary.json: $(DIR)/steepest/summary.json
 $(DIR)/pso-bp/summary.json: $(DIR)/ccd/summary.json
 	strawcal pso-bp $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
 
+# verify exits 3 when the calibration is not verified (consistent or rejected): the summary
+# holds the verdict and the chain goes on to the report
 $(DIR)/verify/summary.json: $(DIR)/pso-bp/summary.json
-	strawcal verify $(ARGS) --from $(DIR)/pso-bp
+	strawcal verify $(ARGS) --from $(DIR)/pso-bp || [ $$? -eq 3 ]
 
 $(DIR)/report/report.md: $(DIR)/verify/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)

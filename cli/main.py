@@ -245,7 +245,7 @@ def _band(text):
 
 
 @main.command()
-@click.argument("image", type=click.Path(dir_okay=False))
+@click.argument("images", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="IMAGE...")
 @click.option("--roi", default=None, metavar="x,y,w,h", help="Region of interest in pixels.")
 @click.option("--mm-per-px", type=float, default=None, help="Image scale in mm per pixel.")
 @click.option("--reference-mm", type=float, default=None,
@@ -257,31 +257,57 @@ def _band(text):
 @click.option("--band", default="0.2,0.8", show_default=True,
               help="Height band of the flank fit, as fractions of the pile height.")
 @click.option("--base-row", type=int, default=None, help="Row of the base line (default: found).")
-@click.option("--overlay", type=click.Path(dir_okay=False), default=None,
-              help="Write a PNG with the mask, boundary, fitted lines and angles.")
+@click.option("--overlay", type=click.Path(), default=None,
+              help="Write a PNG with the mask, boundary, fitted lines and angles (several images: "
+                   "an existing folder, one PNG per image).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @command
 def measure(opts):
-    """Measure the repose angle of a pile in a side photo."""
+    """Measure the repose angle of a pile in side photos: one photo per repetition of the
+    physical test gives each angle and the target with its own uncertainty (mean, sd, n,
+    95 % CI) for campaign.target_angle_deg, target_sd_deg and target_n."""
     from strawcal.profile import draw_overlay, extract_profile, read_image, write_png
+    from strawcal.verdict import target_from_angles
 
     if opts["mm_per_px"] is not None and opts["reference_mm"] is not None:
         raise ConfigError("give either --mm-per-px or --reference-mm, not both")
-    img = read_image(opts["image"])
-    res = extract_profile(img, roi=_roi(opts["roi"]), method=opts["method"], polarity=opts["polarity"],
-                          band=_band(opts["band"]), base_row=opts["base_row"],
-                          mm_per_px=opts["mm_per_px"], reference_mm=opts["reference_mm"])
+    images = list(opts["images"])
     overlay = opts["overlay"]
-    if overlay:
-        write_png(overlay, draw_overlay(img, res))
+    if overlay and len(images) > 1 and not Path(overlay).is_dir():
+        raise InputError(f"--overlay {overlay}: with {len(images)} images give an existing folder "
+                         "(one overlay PNG per image is written there)")
+    roi, band = _roi(opts["roi"]), _band(opts["band"])
+    results = []
+    for image in images:
+        img = read_image(image)
+        res = extract_profile(img, roi=roi, method=opts["method"], polarity=opts["polarity"],
+                              band=band, base_row=opts["base_row"], mm_per_px=opts["mm_per_px"],
+                              reference_mm=opts["reference_mm"])
+        out_png = None
+        if overlay:
+            out_png = Path(overlay) / f"{Path(image).stem}_overlay.png" if len(images) > 1 else Path(overlay)
+            write_png(out_png, draw_overlay(img, res))
+        results.append((image, res, out_png))
+    target = target_from_angles([r.angle_deg for _, r, _ in results]) if len(results) > 1 else None
     if opts["as_json"]:
-        click.echo(json.dumps(res.summary(), indent=2))
-    else:
-        click.echo(f"angle {res.angle_deg:.2f} deg (left {res.left_deg:.2f}, right {res.right_deg:.2f};"
+        if target is None:
+            click.echo(json.dumps(results[0][1].summary(), indent=2))
+        else:
+            click.echo(json.dumps({"images": [{"image": str(i), **r.summary()} for i, r, _ in results],
+                                   "target": target}, indent=2))
+        return
+    for image, res, out_png in results:
+        click.echo((f"{image}: " if len(results) > 1 else "")
+                   + f"angle {res.angle_deg:.2f} deg (left {res.left_deg:.2f}, right {res.right_deg:.2f};"
                    f" R2 {res.left.r2:.3f}/{res.right.r2:.3f})"
                    + (f"; height {res.height_mm:.1f} mm, base {res.base_width_mm:.1f} mm"
                       if res.height_mm is not None else f"; height {res.height_px} px")
-                   + (f"; overlay {overlay}" if overlay else ""))
+                   + (f"; overlay {out_png}" if out_png else ""))
+    if target is not None:
+        click.echo(f"target: {target['mean_deg']:.2f} +- {target['sd_deg']:.2f} deg (n = {target['n']}, "
+                   f"95 % CI {target['ci95_deg'][0]:.2f}-{target['ci95_deg'][1]:.2f} deg); in the config: "
+                   f"target_angle_deg = {target['mean_deg']:.2f}, target_sd_deg = {target['sd_deg']:.2f}, "
+                   f"target_n = {target['n']}")
 
 
 # --------------------------------------------------------------------------- stages
@@ -466,20 +492,27 @@ def predict(opts):
               help="A CCD, pso-bp or bo output folder (default: the campaign's ccd/).")
 @click.option("--seeds", "n_seeds", type=click.IntRange(1, 10000), default=None,
               help="Verification seeds (default: config).")
+@click.option("--tolerance-percent", type=float, default=None,
+              help="Equivalence margin in % of the target (default: config, 1 %).")
 @command
 def verify(opts):
-    """Simulate the calibrated optimum with fresh seeds."""
+    """Simulate the calibrated optimum with fresh seeds and judge it by an equivalence test.
+
+    Exits 0 when verified (the 90 % CI of mean - target inside +-tolerance), 3 otherwise
+    (consistent or rejected; the summary is written either way)."""
     from strawcal.stages.verify import run_verify
+    from strawcal.verdict import Verdict
 
     cfg, ctx, out = open_campaign(opts, "verify")
     with ctx as c:
         v = run_verify(cfg, out, ccd_dir=Path(opts["ccd_dir"]) if opts["ccd_dir"] else c.folder / "ccd",
-                       evaluator=c.evaluator, n_seeds=opts["n_seeds"])
-    if v.mean_angle_deg is None:
-        log(f"no verification run gave an angle; see {out / 'summary.json'}")
+                       evaluator=c.evaluator, n_seeds=opts["n_seeds"],
+                       tolerance_percent=opts["tolerance_percent"])
+    click.echo(Verdict(**v.equivalence).sentence()
+               + (f"; about {v.seeds_needed} seeds would verify it at this scatter (power 0.8)"
+                  if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")
+    if v.verdict != "verified":
         sys.exit(3)
-    click.echo(f"verified {v.mean_angle_deg:.2f} +- {v.sd_angle_deg:.2f} deg over {v.n_ok} seeds "
-               f"({v.relative_error_percent:.2f} % from {v.target_angle_deg:g} deg). Outputs in {out}/")
 
 
 @main.command()
@@ -512,7 +545,8 @@ def campaign(opts):
             report, verified = res.report, res.verify
     click.echo(f"report: {report} (and report.html)")
     if verified is not None and verified.mean_angle_deg is not None:
-        click.echo(f"store the calibrated set: strawcal materials add --from-campaign {c.folder}")
+        click.echo(f"verdict: {verified.verdict}; store the calibrated set with its verdict: "
+                   f"strawcal materials add --from-campaign {c.folder}")
 
 
 @main.command()
@@ -543,6 +577,9 @@ def calibrate(opts):
                          budget=opts["budget"], tolerance_percent=opts["tolerance_percent"],
                          target=opts["target"], max_verify=opts["max_verify"], log=log)
     v = s.verification
+    if v and v.get("equivalence"):
+        from strawcal.verdict import Verdict
+        click.echo(Verdict(**v["equivalence"]).sentence())
     state = "verified" if s.success else "NOT verified within tolerance"
     click.echo(f"{state} after {s.simulations_used} simulations: "
                + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "

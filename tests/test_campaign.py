@@ -176,7 +176,10 @@ def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tm
                log=said.append)
     design = s.verification_design
     assert design["seeds_needed"] > 50 and design["max_verify"] == 10
-    assert design["resolvable_deg"] == pytest.approx(1.5 * design["noise_sd_deg"] / 10**0.5)
+    from strawcal.verdict import resolvable_deg
+    assert design["resolvable_deg"] == pytest.approx(resolvable_deg(design["noise_sd_deg"], 10))
+    # TOST with power 0.8 at n = 10: (t_0.95 + t_0.8, 9 df) sd / sqrt(10)
+    assert design["resolvable_deg"] == pytest.approx((1.833 + 0.883) * design["noise_sd_deg"] / 10**0.5, rel=1e-3)
     assert 2.5 < design["noise_sd_deg"] < 8.0
     assert any("needs about" in m and "bo_max_verify" in m for m in said)
     v = s.verification
@@ -185,6 +188,8 @@ def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tm
     assert h["seed"].is_unique  # every verification seed is fresh
     lo, hi = v["ci95_deg"]
     assert lo < v["mean_angle_deg"] < hi and v["target_in_ci95"] == (lo <= 42.3 <= hi)
+    # at this noise +-0.42 deg cannot be shown: never "verified"; consistent iff the CI holds 42.3
+    assert v["verdict"] == ("consistent" if lo <= 42.3 <= hi else "rejected") and not s.success
     assert v["relative_error_percent"] == pytest.approx(100 * abs(v["mean_angle_deg"] - 42.3) / 42.3)
     # the true surface is G = 0.0587 for every C: the verified G must be near it
     g = v["parameters"]["jkr_surface_energy"]

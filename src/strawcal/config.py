@@ -114,6 +114,13 @@ class Campaign:
 
     name: str = field(default="wheat_straw", metadata=_name())
     target_angle_deg: float = field(default=42.3, metadata=_num(1, 89, unit="deg"))
+    # the target's own uncertainty: the sd over target_n repetitions of the physical test
+    # (`strawcal measure` of several photos gives both); 0 and 0: the target is taken as exact
+    target_sd_deg: float = field(default=0.0, metadata=_num(0, 30, unit="deg"))
+    target_n: int = field(default=0, metadata=_num(0, 10000, integer=True))
+    # a verification is "verified" when the 90 % CI of (mean - target) lies within this % of
+    # the target (two one-sided tests at 5 %; strawcal.verdict)
+    tolerance_percent: float = field(default=1.0, metadata=_num(0, 50, lo_open=True, unit="%"))
     seed: int = field(default=1, metadata=_num(0, 2**31 - 1, integer=True))
     significance_level: float = field(default=0.1, metadata=_num(0, 1, lo_open=True))
     ccd_center_points: int = field(default=9, metadata=_num(1, 50, integer=True))
@@ -228,6 +235,11 @@ class Config:
     density_matched_for: str = ""
     # the resolved TOML document (base and changes merged, overrides applied)
     document: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def target(self):
+        """The target angle with its own uncertainty (``strawcal.verdict.Target``)."""
+        from .verdict import Target
+        return Target(self.campaign.target_angle_deg, self.campaign.target_sd_deg, self.campaign.target_n)
 
     def fidelity(self, name: str) -> Fidelity:
         """Return the named fidelity profile or raise ConfigError listing the known ones."""
@@ -419,8 +431,13 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         raise ConfigError("material.straw.density_mode = 'bulk-matched' needs the measured bulk density:"
                           " set material.straw.bulk_density_kg_m3 (kg/m3, > 0), or use"
                           " density_mode = 'particle'.")
+    campaign = _build(Campaign, data.get("campaign", {}), "campaign")
+    if (campaign.target_n >= 2) != (campaign.target_sd_deg > 0) or campaign.target_n == 1:
+        raise ConfigError(f"campaign.target_sd_deg = {campaign.target_sd_deg:g} and campaign.target_n = "
+                          f"{campaign.target_n} go together: the sd over n >= 2 repetitions of the physical "
+                          "test (`strawcal measure` of their photos prints both), or 0 and 0 for an exact target.")
     return Config(
-        campaign=_build(Campaign, data.get("campaign", {}), "campaign"),
+        campaign=campaign,
         straw=straw,
         steel=steel,
         apparatus=_build(Apparatus, data["apparatus"], "apparatus"),

@@ -177,6 +177,7 @@ class MaterialDB:
                 "angle_method": run.get("angle_method"), "target_angle_deg": v.target_angle_deg,
                 "verified_mean_deg": v.mean_angle_deg, "verified_sd_deg": v.sd_angle_deg,
                 "relative_error_percent": v.relative_error_percent, "n_seeds": v.n_ok,
+                "verdict": v.verdict, "ci95_deg": v.ci95_deg, "tolerance_deg": v.tolerance_deg,
                 "liggghts_version": run.get("liggghts_version"), "model": v.model,
                 "conversion": (run.get("cohesion") or {}).get("text", CONVERSION_TEXT),
                 "cohesion_similarity_scale": (run.get("cohesion") or {}).get("similarity_scale"),

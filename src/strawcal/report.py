@@ -34,6 +34,7 @@ from .stages.artifacts import (
     VerifySummary,
 )
 from .store import atomic_write_text
+from .verdict import Verdict
 
 STAGES: tuple[tuple[str, str, type[StageSummary]], ...] = (
     ("pb", "Plackett-Burman screening", PBSummary),
@@ -221,17 +222,24 @@ def _verify(sec: Section, s: VerifySummary, config: Config) -> None:
     sec.p(f"Calibrated parameter set (optimum of {Path(s.source).name}, model {s.model}; the "
           "factors not calibrated stay at their defaults):")
     sec.table(rows, ["code", "parameter", "value", "source"])
+    if s.equivalence:
+        sec.key(Verdict(**s.equivalence).sentence() + ".")
+        sec.p(f"Rule: {s.equivalence['rule']}." + (
+            f" At this scatter about {s.seeds_needed} seeds would verify a calibration that is on target "
+            "(power 0.8)." if s.verdict != "verified" and s.seeds_needed else ""))
     if s.mean_angle_deg is not None:
-        sec.key(f"At the calibrated parameters, {s.n_ok} fresh seeds give {s.mean_angle_deg:.2f} +- "
-                f"{s.sd_angle_deg:.2f} deg, {s.relative_error_percent:.2f} % from the target "
-                f"{s.target_angle_deg:g} deg (model predicted {fmt(s.predicted_angle_deg)}).")
+        sec.p(f"At the calibrated parameters, {s.n_ok} fresh seeds give {s.mean_angle_deg:.2f} +- "
+              f"{s.sd_angle_deg:.2f} deg, {s.relative_error_percent:.2f} % from the target "
+              f"{s.target_angle_deg:g} deg (model predicted {fmt(s.predicted_angle_deg)}).")
     sec.table([{"seed": r.seed, "status": r.status, "angle_deg": r.angle_deg, "reason": r.reason}
                for r in s.runs], ["seed", "status", "angle_deg", "reason"])
 
 
 def _bo(sec: Section, s: BOSummary) -> None:
     rep = s.noise["replicate_pooled_sd_deg"]
-    sec.key(f"{s.simulations_used} simulations (budget {s.budget}), "
+    if s.verification and s.verification.get("equivalence"):
+        sec.key(Verdict(**s.verification["equivalence"]).sentence() + ".")
+    sec.p(f"{s.simulations_used} simulations (budget {s.budget}), "
             f"{'verified' if s.success else 'NOT verified'} within {s.tolerance_deg:.3f} deg. Noise: GP "
             f"{s.noise['gp_white_noise_sd_deg']:.3f} deg, replicates "
             + (f"{rep:.3f} deg over {s.noise['replicate_df']} df" if rep is not None else "none") + ".")
@@ -318,8 +326,13 @@ def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
     else:
         failed.p("none.")
     sections.append(failed)
+    t = config.target()
+    ci = t.ci95_deg()
+    target_text = (f"{t.angle_deg:g} deg (mean of {t.n} physical tests, sd {t.sd_deg:g} deg, 95 % CI "
+                   f"{ci[0]:.2f}-{ci[1]:.2f} deg: no calibration is more exact than that)" if ci else
+                   f"{t.angle_deg:g} deg (taken as exact: campaign.target_sd_deg and target_n are not set)")
     return {"title": f"strawcal calibration report: {d.resolve().name}",
-            "target_angle_deg": config.campaign.target_angle_deg, "config_source": config.source,
+            "target_angle_deg": target_text, "config_source": config.source,
             "cohesion": CONVERSION_TEXT, "sections": sections}
 
 

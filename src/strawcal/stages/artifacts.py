@@ -275,6 +275,12 @@ class VerifySummary(StageSummary):
     mean_angle_deg: float | None = None
     sd_angle_deg: float | None = None
     relative_error_percent: float | None = None
+    verdict: str = "rejected"             # verified | consistent | rejected (strawcal.verdict)
+    ci95_deg: list[float] | None = None   # of the mean
+    tolerance_deg: float | None = None
+    tolerance_percent: float | None = None
+    equivalence: dict[str, Any] = field(default_factory=dict)   # the whole test
+    seeds_needed: int | None = None       # for verification with power 0.8 at this sd
 
     @classmethod
     def _decode(cls, values):

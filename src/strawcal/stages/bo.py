@@ -14,12 +14,14 @@ The classical chain spends about 44 simulations. Here:
 4. if there is such a point (or a point the GP knows better than a full verification set
    could: latent sd below sigma_n / sqrt(max_verify)), or when the budget left would
    otherwise not hold one more batch and a verification set, it is verified with
-   replicate seeds, as many as the noise needs for a standard error of tol / 1.5 (at
-   least the config's verification seeds, at most ``campaign.bo_max_verify`` and the budget
-   left; the end of the budget is kept for one such set), run one batch at a time and
-   stopped early once the mean is clearly off; a verified mean within tolerance stops the
-   search. When the noise makes the tolerance unresolvable by the largest set, the search
-   says so and what that set resolves, and every verification reports its 95 % interval;
+   replicate seeds, as many as the equivalence test needs to verify a point on target
+   with power 0.8 (``strawcal.verdict.seeds_for_equivalence``; at least the config's
+   verification seeds, at most ``campaign.bo_max_verify`` and the budget left; the end of
+   the budget is kept for one such set), run one batch at a time and stopped early once
+   the mean is clearly off; a ``verified`` verdict (the 90 % CI of mean - target inside
+   +-tol) stops the search. When the noise makes the tolerance unresolvable by the largest
+   set, the search says so and what that set resolves, and every verification reports its
+   verdict and 95 % interval;
 5. otherwise a batch (as many points as workers) is run: the surface point closest to the
    measured values (to firm it up), then points
    chosen by the straddle heuristic 1.96 sigma - |mu - target| (Bryan et al. 2005,
@@ -38,7 +40,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from scipy.stats import norm, qmc
-from scipy.stats import t as t_dist
 
 from ..analysis.models import pure_error
 from ..analysis.optimize import target_family
@@ -48,16 +49,20 @@ from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
+from ..verdict import Target, equivalence_verdict, resolvable_deg, seeds_for_equivalence
 from .artifacts import BOSummary, Optimum, PBSummary
 from .common import atomic_stage, failed_dir, savefig, write_csv
 
 
-def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1) -> dict[str, Any]:
-    """How many fresh seeds a verification needs for a standard error of tol / 1.5, and what
-    the largest allowed set (``max_verify``) can resolve at this noise."""
-    need = max(min_seeds, math.ceil((1.5 * sigma_n / tol) ** 2))
+def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1,
+                        target: Target | None = None) -> dict[str, Any]:
+    """How many fresh seeds verify a candidate whose true mean is the target with power 0.8
+    (the equivalence test of ``strawcal.verdict``), and the smallest tolerance the largest
+    allowed set (``max_verify``) verifies at this noise."""
+    need = max(min_seeds, seeds_for_equivalence(sigma_n, tol, target, most=100_000))
     return {"noise_sd_deg": sigma_n, "tolerance_deg": tol, "seeds_needed": int(need),
-            "max_verify": int(max_verify), "resolvable_deg": 1.5 * sigma_n / math.sqrt(max_verify)}
+            "max_verify": int(max_verify), "resolvable_deg": resolvable_deg(sigma_n, max_verify, target),
+            "rule": "TOST at 5 % with power 0.8 at a true difference of 0"}
 
 
 def pooled_replicate_sd(x: np.ndarray, y: np.ndarray) -> tuple[float | None, int]:
@@ -137,7 +142,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                                 f"{failed_dir(out_dir) / 'history.csv'}")
         gp = fit_noisy_gp(X, y, seed)
         sigma_n = noise_sd(gp)
-        design = verification_design(sigma_n, tol, max_verify, config.campaign.verification_seeds)
+        design = verification_design(sigma_n, tol, max_verify, config.campaign.verification_seeds,
+                                     config.target())
         if design["seeds_needed"] > max_verify and not warned:
             warned = True
             log(f"  noise sd {sigma_n:.2f} deg: a verified mean within +-{tol:.2f} deg needs about "
@@ -178,26 +184,23 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                     break
             angles = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
             if angles.size:
-                mean = float(angles.mean())
-                sd = float(angles.std(ddof=1)) if angles.size > 1 else 0.0
-                se = sd / math.sqrt(angles.size) if angles.size > 1 else None
-                half = float(t_dist.ppf(0.975, angles.size - 1) * se) if se is not None else None
+                v = equivalence_verdict(angles.tolist(), config.target(), tol)
+                mean, sd = v.mean_angle_deg, v.sd_angle_deg
                 attempt = {"iteration": iteration, "coded": cand.tolist(),
                            "parameters": {f.name: float(v) for f, v in zip(space.factors, space.to_natural(cand[None, :])[0], strict=True)},
-                           "n": int(angles.size), "mean_angle_deg": mean, "sd_angle_deg": sd,
-                           "standard_error_deg": se,
-                           "ci95_deg": [mean - half, mean + half] if half is not None else None,
-                           "target_in_ci95": bool(half is not None and abs(mean - target) <= half),
+                           "verdict": v.verdict, "n": int(angles.size), "n_ok": int(angles.size),
+                           "mean_angle_deg": mean, "sd_angle_deg": sd,
+                           "standard_error_deg": sd / math.sqrt(angles.size) if angles.size > 1 else None,
+                           "ci95_deg": v.ci95_deg, "tolerance_deg": tol, "equivalence": v.to_json(),
+                           "target_in_ci95": bool(v.ci95_deg is not None and v.ci95_deg[0] <= target <= v.ci95_deg[1]),
                            "relative_error_percent": 100 * abs(mean - target) / target,
                            "predicted_angle_deg": float(mu_c[0]), "p_within_tolerance": p_in,
                            "within_tolerance": abs(mean - target) <= tol,
                            "why": "GP confident" if confident else "budget reserve (GP not confident)"}
                 verified = attempt
                 attempts.append(attempt)
-                log(f"  verification {iteration}: {mean:.2f} +- {sd:.2f} deg over {angles.size} seeds "
-                    f"({attempt['relative_error_percent']:.2f} % from {target:g}; "
-                    + ("within" if attempt["within_tolerance"] else "not within") + " tolerance)")
-                if attempt["within_tolerance"]:
+                log(f"  verification {iteration}: {v.sentence()}")
+                if v.verdict == "verified":
                     break
             continue
         # exploration batch: the candidate itself (to firm it up), then straddle points with
@@ -249,7 +252,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                           + (", ".join(sorted(measured)) if measured else "none (so: closest to the centre)"))
         _pairs_plot(fam_df, out_dir / "target_surface.png", target)
     _history_plot(h, target, tol, out_dir / "history.png", attempts)
-    success = bool(verified and verified["within_tolerance"])
+    success = bool(verified and verified["verdict"] == "verified")
     summary = BOSummary(
         factors=space.codes, target_angle_deg=target, tolerance_deg=tol,
         tolerance_percent=tolerance_percent, budget=budget, batch=batch,
@@ -258,7 +261,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         noise={"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
                "replicate_df": rep_df},
         verification_design=verification_design(noise_sd(gp), tol, max_verify,
-                                                config.campaign.verification_seeds),
+                                                config.campaign.verification_seeds, config.target()),
         attempts=attempts, identifiability=ident,
         ranges={f.code: [f.low, f.high] for f in space.factors},
         optimum=Optimum(model="gp", reachable=True, parameters=verified["parameters"],

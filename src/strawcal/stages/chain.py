@@ -66,9 +66,9 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
     if surrogate or (ccd and ccd.optimum.reachable):
         log(f"stage 5/6: verification at the optimum of {source.name}")
         verify = run_verify(config, d / "verify", ccd_dir=source, evaluator=evaluator)
-        if verify.mean_angle_deg is not None:
-            log(f"  verified {verify.mean_angle_deg:.2f} +- {verify.sd_angle_deg:.2f} deg "
-                f"({verify.relative_error_percent:.2f} % from the target)")
+        if verify.equivalence:
+            from ..verdict import Verdict
+            log(f"  {Verdict(**verify.equivalence).sentence()}")
     elif ccd:
         log(f"  {ccd.optimum.message}")
     log("stage 6/6: report")

@@ -1,7 +1,9 @@
-"""Verification: the calibrated optimum simulated with fresh seeds."""
+"""Verification: the calibrated optimum simulated with fresh seeds, judged by an
+equivalence test against the target (``strawcal.verdict``)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -9,14 +11,15 @@ import numpy as np
 from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
+from ..verdict import equivalence_verdict, seeds_for_equivalence
 from .artifacts import RunStatus, VerifyRun, VerifySummary, read_optimum
 from .common import atomic_stage
 
 
 @atomic_stage
 def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evaluator,
-               n_seeds: int | None = None) -> VerifySummary:
-    """Simulate an optimum with fresh seeds; mean, sd and relative error to the target.
+               n_seeds: int | None = None, tolerance_percent: float | None = None) -> VerifySummary:
+    """Simulate an optimum with fresh seeds; the verdict, mean, CI and relative error.
 
     ``ccd_dir`` is a CCD, PSO-BP (the recommended surrogate's optimum) or BO stage folder.
     """
@@ -31,6 +34,10 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
     angles = np.array([r["angle_deg"] for r in results if r["status"] == RunStatus.OK
                        and r.get("angle_deg") is not None], float)
     target = config.campaign.target_angle_deg
+    tol_pct = config.campaign.tolerance_percent if tolerance_percent is None else tolerance_percent
+    if not (math.isfinite(tol_pct) and 0 < tol_pct <= 50):
+        raise AnalysisError(f"--tolerance-percent {tol_pct!r} must lie in (0, 50], e.g. 1")
+    v = equivalence_verdict(angles.tolist(), config.target(), target * tol_pct / 100)
     mean = float(angles.mean()) if angles.size else None
     summary = VerifySummary(
         source=str(ccd_dir), model=opt.model, parameters=opt.parameters, seeds=seeds,
@@ -39,6 +46,10 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
                         r.get("run_dir", "")) for r in results],
         n_ok=int(angles.size), mean_angle_deg=mean,
         sd_angle_deg=(float(angles.std(ddof=1)) if angles.size > 1 else 0.0) if angles.size else None,
-        relative_error_percent=abs(mean - target) / target * 100 if mean is not None else None)
+        relative_error_percent=abs(mean - target) / target * 100 if mean is not None else None,
+        verdict=v.verdict, ci95_deg=v.ci95_deg, tolerance_deg=v.tolerance_deg,
+        tolerance_percent=tol_pct, equivalence=v.to_json(),
+        seeds_needed=seeds_for_equivalence(v.sd_angle_deg, v.tolerance_deg, config.target())
+        if v.sd_angle_deg else None)
     summary.write(out_dir)
     return summary

@@ -1,0 +1,166 @@
+"""Verification as an equivalence test, and the target's own uncertainty.
+
+A calibration is ``verified`` when the 90 % confidence interval of (simulated mean -
+target) lies inside +-tolerance: two one-sided tests at 5 % (TOST, Schuirmann 1987). It is
+``consistent`` when it is not verified but the 95 % interval contains 0 (the data cannot
+tell it from the target), and ``rejected`` otherwise. When the target is itself a mean of
+n_t physical tests with sd s_t, the difference's standard error is sqrt(s^2/n + s_t^2/n_t)
+with Welch-Satterthwaite degrees of freedom: a calibration cannot be more exact than its
+target.
+
+>>> v = equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5)
+>>> v.verdict, v.n_ok
+('verified', 5)
+>>> equivalence_verdict([38.0, 45.0, 41.0], 42.3, 0.5).verdict
+'consistent'
+>>> equivalence_verdict([30.0, 31.0, 30.5], 42.3, 0.5).verdict
+'rejected'
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import stats
+
+from .errors import AnalysisError
+
+VERDICTS = ("verified", "consistent", "rejected")
+RULE = ("verified: the 90 % CI of the mean minus the target lies inside +-tolerance (two "
+        "one-sided tests at 5 %); consistent: not verified, but the 95 % CI contains the target; "
+        "rejected: otherwise")
+POWER = 0.8  # the power at which verification sets are sized (true difference 0)
+
+
+@dataclass(frozen=True)
+class Target:
+    """The measured angle of repose: a mean over ``n`` physical tests with sd ``sd_deg``
+    (``n = 0``: a value taken as exact)."""
+
+    angle_deg: float
+    sd_deg: float = 0.0
+    n: int = 0
+
+    @property
+    def exact(self) -> bool:
+        return self.n < 2 or self.sd_deg <= 0
+
+    def ci95_deg(self) -> list[float] | None:
+        if self.exact:
+            return None
+        half = stats.t.ppf(0.975, self.n - 1) * self.sd_deg / math.sqrt(self.n)
+        return [self.angle_deg - half, self.angle_deg + half]
+
+
+def target_from_angles(angles: Sequence[float]) -> dict:
+    """The target from repetitions of the physical test: mean, sd, n and the 95 % CI.
+
+    >>> t = target_from_angles([41.0, 42.0, 43.0, 44.0])
+    >>> t["mean_deg"], t["n"], [round(x, 2) for x in t["ci95_deg"]]
+    (42.5, 4, [40.45, 44.55])
+    """
+    a = np.asarray(angles, float)
+    if a.size < 2:
+        raise AnalysisError("a target with its own uncertainty needs at least two photos (repetitions)")
+    sd = float(a.std(ddof=1))
+    half = float(stats.t.ppf(0.975, a.size - 1) * sd / math.sqrt(a.size))
+    m = float(a.mean())
+    return {"mean_deg": m, "sd_deg": sd, "n": int(a.size), "ci95_deg": [m - half, m + half],
+            "angles_deg": a.tolist()}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    verdict: str
+    mean_angle_deg: float | None
+    sd_angle_deg: float | None
+    n_ok: int
+    ci95_deg: list[float] | None        # of the simulated mean
+    ci90_difference_deg: list[float] | None   # of mean - target (the TOST interval)
+    ci95_difference_deg: list[float] | None
+    target_angle_deg: float
+    target_ci95_deg: list[float] | None
+    tolerance_deg: float
+    rule: str = RULE
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def sentence(self) -> str:
+        """One line that leads with the verdict."""
+        if self.mean_angle_deg is None:
+            return f"{self.verdict.upper()}: no verification run gave an angle"
+        ci = (f"95 % CI {self.ci95_deg[0]:.2f}-{self.ci95_deg[1]:.2f} deg" if self.ci95_deg
+              else "no interval from one seed")
+        tgt = (f"target {self.target_angle_deg:g} deg (95 % CI {self.target_ci95_deg[0]:.2f}-"
+               f"{self.target_ci95_deg[1]:.2f})" if self.target_ci95_deg else f"target {self.target_angle_deg:g} deg")
+        return (f"{self.verdict.upper()}: {self.mean_angle_deg:.2f} +- {self.sd_angle_deg:.2f} deg over "
+                f"{self.n_ok} seeds, {ci}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg")
+
+
+def _se_df(sd: float, n: int, target: Target) -> tuple[float, float]:
+    v1 = sd**2 / n
+    if target.exact:
+        return math.sqrt(v1), n - 1
+    v2 = target.sd_deg**2 / target.n
+    if v1 + v2 == 0:
+        return 0.0, n - 1
+    df = (v1 + v2) ** 2 / (v1**2 / (n - 1) + v2**2 / (target.n - 1)) if v1 > 0 else target.n - 1
+    return math.sqrt(v1 + v2), df
+
+
+def equivalence_verdict(angles: Sequence[float], target: float | Target, tolerance_deg: float) -> Verdict:
+    """The verdict of a verification set of simulated ``angles`` (see the module doc)."""
+    t = target if isinstance(target, Target) else Target(float(target))
+    if not (math.isfinite(tolerance_deg) and tolerance_deg > 0):
+        raise AnalysisError(f"tolerance {tolerance_deg!r} deg must be a positive number")
+    a = np.asarray([x for x in angles if x is not None and math.isfinite(x)], float)
+    n = int(a.size)
+    if n == 0:
+        return Verdict("rejected", None, None, 0, None, None, None, t.angle_deg, t.ci95_deg(), tolerance_deg)
+    mean = float(a.mean())
+    if n == 1:  # no spread: nothing can be shown either way
+        return Verdict("consistent" if abs(mean - t.angle_deg) <= tolerance_deg else "rejected", mean,
+                       0.0, 1, None, None, None, t.angle_deg, t.ci95_deg(), tolerance_deg)
+    sd = float(a.std(ddof=1))
+    d = mean - t.angle_deg
+    se, df = _se_df(sd, n, t)
+    h90, h95 = stats.t.ppf(0.95, df) * se, stats.t.ppf(0.975, df) * se
+    own = stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)
+    ci90, ci95 = [d - h90, d + h90], [d - h95, d + h95]
+    if -tolerance_deg < ci90[0] and ci90[1] < tolerance_deg:
+        verdict = "verified"
+    elif ci95[0] <= 0 <= ci95[1]:
+        verdict = "consistent"
+    else:
+        verdict = "rejected"
+    return Verdict(verdict, mean, sd, n, [mean - own, mean + own], ci90, ci95, t.angle_deg,
+                   t.ci95_deg(), tolerance_deg)
+
+
+def seeds_for_equivalence(sd_deg: float, tolerance_deg: float, target: Target | None = None,
+                          power: float = POWER, most: int = 100_000) -> int:
+    """The fewest seeds with which a calibration whose true mean is the target is verified
+    with probability ``power`` (TOST at 5 %: (t_0.95 + t_power) se <= tolerance); ``most``
+    when even that many do not suffice (the target's own uncertainty can make it so).
+
+    >>> seeds_for_equivalence(0.25, 0.423), seeds_for_equivalence(5.6, 2.0)
+    (4, 51)
+    """
+    t = target or Target(0.0)
+    for n in range(2, most + 1):
+        se, df = _se_df(sd_deg, n, t)
+        if (stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se <= tolerance_deg:
+            return n
+    return most
+
+
+def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: float = POWER) -> float:
+    """The smallest tolerance that ``n`` seeds verify with probability ``power``."""
+    if n < 2:
+        return math.inf
+    se, df = _se_df(sd_deg, n, target or Target(0.0))
+    return float((stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se)

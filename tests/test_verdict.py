@@ -1,0 +1,98 @@
+"""Verification as an equivalence test, and a target with its own uncertainty."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from strawcal_cli.main import main
+
+from strawcal.verdict import Target, equivalence_verdict, seeds_for_equivalence
+
+
+def test_tost_verdicts_on_known_samples():
+    rng = np.random.default_rng(0)
+    on = 42.3 + rng.normal(0, 0.25, 12)
+    v = equivalence_verdict(on, 42.3, 0.42)
+    assert v.verdict == "verified" and -0.42 < v.ci90_difference_deg[0] < v.ci90_difference_deg[1] < 0.42
+    wide = 42.3 + rng.normal(0, 5.0, 5)  # on target, but the interval is wider than the tolerance
+    assert equivalence_verdict(wide, 42.3, 0.42).verdict == "consistent"
+    off = 45.0 + rng.normal(0, 0.25, 12)
+    assert equivalence_verdict(off, 42.3, 0.42).verdict == "rejected"
+    # the 90 % CI is the TOST interval: a mean 0.3 off with a tight sd is verified at 0.42 ...
+    near = 42.6 + rng.normal(0, 0.05, 10)
+    assert equivalence_verdict(near, 42.3, 0.42).verdict == "verified"
+    # ... but not when the target itself is uncertain: no calibration is more exact than it
+    fuzzy = Target(42.3, sd_deg=1.0, n=5)
+    v = equivalence_verdict(on, fuzzy, 0.42)
+    assert v.verdict == "consistent" and v.target_ci95_deg[0] < 42.3 - 1.0
+    assert seeds_for_equivalence(0.25, 0.42, fuzzy) == 100_000  # no number of seeds is enough
+    assert seeds_for_equivalence(0.25, 2.0, fuzzy) < 10
+
+
+def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, monkeypatch, paper):
+    monkeypatch.chdir(tmp_path)
+    standin = "python:strawcal.standin:paper_response"
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(paper / "table10_ccd.csv"),
+                                  "--factors", "C,E,G", "--out", "ccd", "--set",
+                                  "parameters.jkr_surface_energy.high=0.11"])
+    assert r.exit_code == 0, r.output
+    base = ["verify", "--from", "ccd", "--backend", standin, "--name", "v", "--set",
+            "parameters.jkr_surface_energy.high=0.11"]
+    r = CliRunner().invoke(main, [*base, "--seeds", "8", "--out", "v8"])
+    assert r.exit_code == 0 and r.output.splitlines()[-1].startswith("VERIFIED: "), r.output
+    s = json.loads((tmp_path / "v8" / "summary.json").read_text())
+    for key in ("verdict", "mean_angle_deg", "ci95_deg", "tolerance_deg", "n_ok", "parameters"):
+        assert key in s
+    assert s["verdict"] == "verified" and s["n_ok"] == 8 and s["tolerance_deg"] == pytest.approx(0.423)
+    lo, hi = s["ci95_deg"]
+    assert lo < s["mean_angle_deg"] < hi
+    r = CliRunner().invoke(main, [*base, "--seeds", "3", "--tolerance-percent", "0.1", "--out", "v3"])
+    assert r.exit_code == 3 and r.output.splitlines()[-1].split(":")[0] in ("CONSISTENT", "REJECTED"), r.output
+    assert "seeds would verify it" in r.output
+    assert json.loads((tmp_path / "v3" / "summary.json").read_text())["verdict"] != "verified"
+    r = CliRunner().invoke(main, ["report", "--name", "v", "--out", "."])
+    assert r.exit_code == 0, r.output
+
+
+def _pile(path, slope_deg):
+    img = np.full((150, 500), 230, np.uint8)
+    t = np.tan(np.radians(slope_deg))
+    for row in range(20, 130):
+        half = int((row - 20) / t)
+        img[row, 250 - half:250 + half] = 40
+    cv2.imwrite(str(path), img)
+
+
+def test_measure_several_photos_gives_the_target_with_its_interval(tmp_path):
+    for i, a in enumerate((40.0, 42.0, 44.0)):
+        _pile(tmp_path / f"rep{i}.png", a)
+    photos = [str(tmp_path / f"rep{i}.png") for i in range(3)]
+    r = CliRunner().invoke(main, ["measure", *photos, "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    angles = [m["angle_deg"] for m in out["images"]]
+    assert len(angles) == 3 and angles == sorted(angles)
+    t = out["target"]
+    assert t["n"] == 3 and t["mean_deg"] == pytest.approx(np.mean(angles))
+    assert t["sd_deg"] == pytest.approx(np.std(angles, ddof=1))
+    assert t["ci95_deg"][0] < t["mean_deg"] < t["ci95_deg"][1]
+    assert abs(t["mean_deg"] - 42.0) < 2.0
+    (tmp_path / "ov").mkdir()
+    r = CliRunner().invoke(main, ["measure", *photos, "--overlay", str(tmp_path / "ov")])
+    assert r.exit_code == 0 and "target_sd_deg = " in r.output and "target_n = 3" in r.output
+    assert len(list((tmp_path / "ov").glob("*_overlay.png"))) == 3
+    r = CliRunner().invoke(main, ["measure", *photos, "--overlay", str(tmp_path / "one.png")])
+    assert r.exit_code == 2 and "give an existing folder" in r.output
+
+
+def test_target_sd_and_n_go_together():
+    from strawcal.config import load_config
+    from strawcal.errors import ConfigError
+    with pytest.raises(ConfigError, match="go together"):
+        load_config(overrides={"campaign.target_sd_deg": 1.0})
+    with pytest.raises(ConfigError, match="go together"):
+        load_config(overrides={"campaign.target_sd_deg": 1.0, "campaign.target_n": 1})
+    c = load_config(overrides={"campaign.target_sd_deg": 1.2, "campaign.target_n": 5})
+    assert c.target().ci95_deg()[0] == pytest.approx(42.3 - 2.776 * 1.2 / 5**0.5, abs=1e-3)
