@@ -117,6 +117,21 @@ out_option = click.option("--out", "out_dir", type=click.Path(file_okay=False), 
 factors_option = click.option("--factors", default=None, help="Factors, by code, e.g. C,E,G.")
 target_option = click.option("--target", type=float, default=None,
                              help="Target angle in deg (default: the config's).")
+replicates_option = click.option(
+    "--replicates", default=None, metavar="N|auto",
+    help="Run each design point N seeds, in N blocks of shared seeds; auto: sized by a pilot of "
+         "centre runs for power 0.8 on campaign.smallest_effect_deg (default: campaign.replicates).")
+
+
+def _replication_line(rep: dict) -> str:
+    if not rep or rep.get("replicates", 1) == 1 and rep.get("mode") != "auto":
+        return ""
+    line = f"replicates: {rep['replicates']} ({rep['mode']}"
+    if rep.get("noise_sd_deg") is not None:
+        line += (f"; pilot noise sd {rep['noise_sd_deg']:.2f} deg over {rep['pilot_runs']} centre runs, power "
+                 f"{rep['power']:.2f} for a {rep['smallest_effect_deg']:g} deg effect at p < {rep['alpha']:g}")
+    line += f"; {rep['simulations']} simulations)"
+    return line + (f"; {rep['note']}" if rep.get("note") else "")
 
 
 def log(message: str) -> None:
@@ -323,6 +338,9 @@ def _report_dropped(summary):
 @replay_options
 @out_option
 @click.option("--alpha", type=float, default=None, help="Significance level in (0, 1) (default: config, 0.1).")
+@replicates_option
+@click.option("--center-points", type=click.IntRange(0, 50), default=None,
+              help="Centre runs per block (noise and curvature; default: campaign.pb_center_points).")
 @command
 def run_pb_cmd(opts):
     """Plackett-Burman screening of the seven contact parameters (12 runs) and its ANOVA."""
@@ -332,10 +350,15 @@ def run_pb_cmd(opts):
     cfg, ctx, out = open_campaign(opts, "pb", replay=bool(responses))
     with ctx as c:
         s = run_pb(cfg, out, responses=Path(responses) if responses else None, coded=opts["coded"],
-                   evaluator=c.evaluator, alpha=opts["alpha"])
+                   evaluator=c.evaluator, alpha=opts["alpha"], replicates=opts["replicates"],
+                   center_points=opts["center_points"])
     click.echo(f"significant at p < {s.alpha:g}: {', '.join(s.significant) or 'none'}; ranking "
                f"{' > '.join(s.ranking)}; model F = {s.model['F']:.2f}, p = {s.model['p']:.4f}; "
                f"levels: {s.coding}. Outputs in {out}/")
+    if s.curvature:
+        click.echo(f"curvature (centre points): F = {s.curvature['F']:.2f}, p = {s.curvature['p']:.4f}")
+    if _replication_line(s.replication):
+        click.echo(_replication_line(s.replication))
     _report_dropped(s)
 
 
@@ -350,6 +373,7 @@ def run_pb_cmd(opts):
 @click.option("--mode", type=click.Choice(["paper", "gradient"]), default="paper", show_default=True,
               help="paper: equal steps across the ranges (Table 8); gradient: Box-Wilson from the centre.")
 @click.option("--steps", type=click.IntRange(2, 100), default=None, help="Number of steps (default: config).")
+@replicates_option
 @command
 def steepest(opts):
     """Steepest ascent along the significant factors; picks the CCD region."""
@@ -362,7 +386,8 @@ def steepest(opts):
         pb_dir = Path(opts["pb_dir"]) if opts["pb_dir"] else c.folder / "pb"
         s = run_steepest(cfg, out, pb_dir=pb_dir, factors=parse_factors(opts["factors"]),
                          responses=Path(responses) if responses else None, coded=opts["coded"],
-                         evaluator=c.evaluator, mode=opts["mode"], n_steps=opts["steps"])
+                         evaluator=c.evaluator, mode=opts["mode"], n_steps=opts["steps"],
+                         replicates=opts["replicates"])
     click.echo(f"factors {', '.join(s.factors)} ({s.factor_choice}); best step {s.best_step}: "
                f"{s.best_angle_deg:.2f} deg ({s.best_relative_error_percent:.2f} % from the target); "
                "CCD region " + ", ".join(f"{k} {r['center']:.4g} +- {r['half_range']:.3g}"
@@ -382,6 +407,7 @@ def steepest(opts):
 @click.option("--region", type=click.Choice(["design", "factorial"]), default="design", show_default=True,
               help="Optimise inside the design's region (a rotatable CCD's ball of radius alpha, a "
                    "face-centred CCD's cube) or the factorial cube +-1.")
+@replicates_option
 @command
 def ccd(opts):
     """Central composite design, quadratic response surface, stationary point, optimum."""
@@ -395,7 +421,8 @@ def ccd(opts):
               else None if responses else c.folder / "steepest")
         s = run_ccd(cfg, out, steepest_dir=st, factors=parse_factors(opts["factors"]),
                     responses=Path(responses) if responses else None, coded=opts["coded"],
-                    evaluator=c.evaluator, target=opts["target"], region=opts["region"])
+                    evaluator=c.evaluator, target=opts["target"], region=opts["region"],
+                    replicates=opts["replicates"])
     click.echo(f"R2 {s.r2:.4f}, adj R2 {s.adj_r2:.4f}, pred R2 {s.pred_r2:.4f}, C.V. {s.cv_percent:.3f} %, "
                f"adeq precision {s.adeq_precision:.2f}; {s.design['kind']} design, alpha "
                f"{s.design['alpha']:.5g}")
@@ -414,6 +441,8 @@ def ccd(opts):
                    + f" -> {o.predicted_angle_deg:.2f} deg")
     else:
         log(o.message)
+    if _replication_line(s.replication):
+        click.echo(_replication_line(s.replication))
     click.echo(f"Outputs in {out}/")
     _report_dropped(s)
 
@@ -523,6 +552,7 @@ def verify(opts):
 @click.option("--method", type=click.Choice(["classic", "bo"]), default="classic", show_default=True,
               help="classic: PB -> steepest -> CCD -> surrogates -> verification (the paper); "
                    "bo: Bayesian optimisation (far fewer simulations).")
+@replicates_option
 @command
 def campaign(opts):
     """The whole chain: PB -> steepest ascent -> CCD -> surrogates -> verification -> report."""
@@ -537,11 +567,14 @@ def campaign(opts):
         log(f"campaign {c.folder} at fidelity {ev.fidelity} ({ev.executor_kind} executor, backend "
             f"{ev.backend}, method {method})")
         if method == "bo":
+            if opts["replicates"] is not None:
+                raise ConfigError("--replicates applies to the classic chain's designs; BO replicates "
+                                  "where its noise estimate needs them")
             bo = run_bo_stage(cfg, c.folder, ev, log=log)
             report, verified = write_report(cfg, c.folder), None
             log(f"bo: {'verified' if bo.success else 'not verified'} after {bo.simulations_used} simulations")
         else:
-            res = run_campaign(cfg, c.folder, ev, log=log)
+            res = run_campaign(cfg, c.folder, ev, log=log, replicates=opts["replicates"])
             report, verified = res.report, res.verify
     click.echo(f"report: {report} (and report.html)")
     if verified is not None and verified.mean_angle_deg is not None:

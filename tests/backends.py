@@ -59,3 +59,16 @@ def g_only(parameters, seed):
     key = json.dumps({k: round(float(v), 12) for k, v in sorted(parameters.items())}) + f"{seed}/0"
     rng = np.random.default_rng(int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little"))
     return 30.0 + 400.0 * (parameters["jkr_surface_energy"] - 0.01) + float(rng.normal(0.0, 1.0))
+
+
+def blocked_g_trend(parameters, seed):
+    """15 deg over Table 5's G range, a block effect of a few degrees shared by every point
+    with the seed (what a shared packing does) and 1 deg of noise of each (point, seed)."""
+    import hashlib
+    import json
+
+    import numpy as np
+    block = ((seed * 7919) % 13 - 6) * 0.8  # -4.8 .. +4.8 deg, fixed by the seed
+    key = hashlib.sha256(json.dumps([sorted(parameters.items()), seed]).encode()).digest()
+    own = float(np.random.default_rng(int.from_bytes(key[:8], "little")).normal(0.0, 1.0))
+    return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + block + own

@@ -126,6 +126,15 @@ class Campaign:
     ccd_center_points: int = field(default=9, metadata=_num(1, 50, integer=True))
     steepest_steps: int = field(default=6, metadata=_num(2, 30, integer=True))
     verification_seeds: int = field(default=3, metadata=_num(1, 50, integer=True))
+    # replicated designs (--replicates N|auto): each design point runs N seeds in N blocks;
+    # "auto" runs pilot_seeds centre runs and picks the smallest N (up to max_replicates)
+    # that detects smallest_effect_deg with power 0.8 at the stage's significance level
+    replicates: int = field(default=1, metadata=_num(1, 100, integer=True))
+    smallest_effect_deg: float = field(default=2.0, metadata=_num(0, 45, lo_open=True, unit="deg"))
+    pilot_seeds: int = field(default=4, metadata=_num(2, 100, integer=True))
+    max_replicates: int = field(default=8, metadata=_num(1, 100, integer=True))
+    # centre points added to the Plackett-Burman design (per block): noise and curvature
+    pb_center_points: int = field(default=0, metadata=_num(0, 50, integer=True))
     # which measured angle is a run's response: "image" (silhouettes measured like photos)
     # or "profile" (radial surface profiles from positions; less seed scatter, lower values)
     angle_method: str = field(default="image", metadata=_choice("image", "profile"))

@@ -147,6 +147,21 @@ def _density_line(config: Config, runs: list[dict[str, Any]]) -> str:
     return text
 
 
+def _replication(sec: Section, rep: dict[str, Any]) -> None:
+    if not rep or (rep.get("replicates", 1) == 1 and rep.get("mode") != "auto"):
+        return
+    text = f"Replicates: {rep['replicates']} blocks of shared seeds ({rep['mode']}"
+    if rep.get("noise_sd_deg") is not None:
+        text += (f": a pilot of {rep['pilot_runs']} centre runs gave a noise sd of {rep['noise_sd_deg']:.2f} "
+                 f"deg, and {rep['replicates']} replicates detect a {rep['smallest_effect_deg']:g} deg effect "
+                 f"with power {rep['power']:.2f} at p < {rep['alpha']:g}")
+    text += f"); {rep['simulations']} simulations."
+    sec.p(text + (" Blocks are a term of the model." if rep.get("blocks_in_anova") or rep.get("blocks_in_fit")
+                  else ""))
+    if rep.get("note"):
+        sec.warning(rep["note"])
+
+
 def _params_table(sec: Section, params: dict[str, float]) -> None:
     sec.table([{"parameter": k, "value": v} for k, v in params.items()], ["parameter", "value"])
 
@@ -159,13 +174,20 @@ def _pb(sec: Section, s: PBSummary, sdir: Path) -> None:
     sec.key(f"Significant at p < {s.alpha:g}: {', '.join(s.significant) or 'none'}; ranking "
             f"{' > '.join(s.ranking)}.")
     sec.p(f"Levels: {s.coding}.")
+    _replication(sec, s.replication)
+    if s.curvature:
+        sec.p(f"Curvature (centre points against the factorial mean): F = {s.curvature['F']:.3g}, "
+              f"p = {s.curvature['p']:.3g}.")
     sec.table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"])
 
 
 def _steepest(sec: Section, s: SteepestSummary, sdir: Path) -> None:
     sec.p(f"Factors: {', '.join(s.factors)} ({s.factor_choice}). Best step {s.best_step} "
           f"({s.best_angle_deg:.2f} deg, {s.best_relative_error_percent:.2f} % from the target).")
-    sec.table(s.steps, [*s.factors, "angle", "relative_error_percent", "status"])
+    if s.replicates > 1:
+        sec.p(f"Each step ran {s.replicates} seeds; its angle is their mean (sd and n beside it).")
+    sec.table(s.steps, [*s.factors, "angle", *(["angle_sd", "n"] if s.replicates > 1 else []),
+                        "relative_error_percent", "status"])
 
 
 def _ccd(sec: Section, s: CCDSummary, sdir: Path) -> None:
@@ -185,6 +207,11 @@ def _ccd(sec: Section, s: CCDSummary, sdir: Path) -> None:
         sec.p(f"Stationary point: {st['kind']}.")
     for w in s.warnings:
         sec.warning(w)
+    _replication(sec, s.replication)
+    pe = s.lack_of_fit
+    if pe.get("pure_error_df"):
+        sec.p(f"Pure error: sd {math.sqrt(pe['pure_error_ss'] / pe['pure_error_df']):.2f} deg over "
+              f"{pe['pure_error_df']} df (replicated points).")
     sec.table(_csv_rows(sdir / "anova.csv"), ["source", "sum_sq", "df", "mean_sq", "F", "p"])
     o = s.optimum
     if o.reachable:

@@ -161,6 +161,8 @@ class PBSummary(StageSummary):
     model: dict[str, float]
     dropped: list[str] = field(default_factory=list)
     narrowed: list[dict[str, Any]] = field(default_factory=list)
+    replication: dict[str, Any] = field(default_factory=dict)   # N, how chosen, noise, power, cost
+    curvature: dict[str, float] | None = None                   # with centre points
 
 
 @dataclass(frozen=True)
@@ -180,6 +182,7 @@ class SteepestSummary(StageSummary):
     ccd_region: dict[str, dict[str, float]]   # code -> {center, half_range}
     steps: list[dict[str, Any]]
     dropped: list[str] = field(default_factory=list)
+    replicates: int = 1                       # runs per step (the step's angle is their mean)
 
 
 @dataclass(frozen=True)
@@ -213,6 +216,7 @@ class CCDSummary(StageSummary):
     warnings: list[str] = field(default_factory=list)
     region_adjustments: list[str] = field(default_factory=list)
     dropped: list[str] = field(default_factory=list)
+    replication: dict[str, Any] = field(default_factory=dict)   # N, how chosen, noise, power, cost
 
     @classmethod
     def _decode(cls, values):

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..analysis.models import fit_rsm, stationary_point
+from ..analysis.models import fit_rsm, quadratic_matrix, stationary_point
 from ..analysis.optimize import closest_to, in_region, target_family
 from ..campaign import Evaluator
 from ..config import Config
@@ -23,7 +23,8 @@ from ..responses import read_responses
 from ..space import ParameterSpace
 from .artifacts import CCDSummary, Optimum, SteepestSummary
 from .common import atomic_stage, predicted_vs_actual, savefig, write_csv
-from .tables import design_frame, results_table, simulate_design, usable
+from .replicates import ReplicationPlan, parse_replicates, plan_replicates
+from .tables import design_frame, simulate_design, usable
 
 REGIONS = ("design", "factorial")
 
@@ -99,12 +100,15 @@ def design_of(coded: np.ndarray) -> dict[str, Any]:
 def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
             factors: list[str] | None = None, responses: Path | None = None, coded: bool = False,
             evaluator: Evaluator | None = None, target: float | None = None,
-            region: str = "design") -> CCDSummary:
+            region: str = "design", replicates: int | str | None = None) -> CCDSummary:
     """Rotatable CCD, quadratic response surface, optimisation to the target (sections 3.3-3.5).
 
     ``region``: ``design`` searches the design's own region (the ball of radius alpha of a
     rotatable CCD, the cube of a face-centred one); ``factorial`` the cube +-1. An optimum
-    outside the design's region is flagged.
+    outside the design's region is flagged. ``replicates`` (N or "auto"; default
+    ``campaign.replicates``) runs the design in N blocks of shared seeds; the fit then has a
+    block term and its pure error comes from every replicate. A replayed file's ``block``
+    column is used the same way.
     """
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg if target is None else target
@@ -114,6 +118,11 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
         raise AnalysisError(f"--region {region!r} unknown; use one of {', '.join(REGIONS)}")
     ccd_region: dict[str, dict[str, float]] | None = None
     region_notes: list[str] = []
+    spec = parse_replicates(config.campaign.replicates if replicates is None else replicates)
+    plan = ReplicationPlan(1, "fixed")
+    if responses is not None and spec != 1:
+        raise AnalysisError("--replicates applies to simulated designs; a replayed file holds its "
+                            "replicates as rows (with a 'block' column for their blocks)")
     if steepest_dir is not None and SteepestSummary.exists(steepest_dir):
         ccd_region = SteepestSummary.read(steepest_dir).ccd_region
     if responses is not None:
@@ -137,6 +146,8 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
             table[f"{c}_coded"] = coded_x[c].to_numpy()
         if "point_type" in resp.extra:
             table["point_type"] = resp.extra["point_type"].to_numpy()
+        if "block" in resp.extra:
+            table["block"] = resp.extra["block"].to_numpy()
         table["angle"] = resp.angle
         table["status"] = "replayed"
         design = table.drop(columns=["angle", "status"])
@@ -155,8 +166,12 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
         coded_m, kinds = central_composite(len(space), config.campaign.ccd_center_points)
         design = design_frame(space, coded_m, {"point_type": kinds})
         write_csv(out_dir / "design.csv", design)
-        results = simulate_design(config, space, space.to_natural(coded_m), evaluator, "CCD")
-        table = results_table(design, results)
+        model = np.column_stack([np.ones(len(coded_m)),
+                                 quadratic_matrix(coded_m, space.codes).to_numpy()])
+        plan = plan_replicates(spec, config, space, model, evaluator,
+                               config.campaign.significance_level, "CCD")
+        table = simulate_design(config, space, design, space.to_natural(coded_m), evaluator, "CCD",
+                                plan.replicates)
         dropped_extra = []
     write_csv(out_dir / "design.csv", design)
     write_csv(out_dir / "results.csv", table)
@@ -165,7 +180,8 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     good, dropped = usable(table, n_terms + 1, "CCD")
     X = good[[f"{c}_coded" for c in space.codes]].copy()
     X.columns = space.codes
-    rsm = fit_rsm(X, good["angle"].to_numpy(), space)
+    blocks = good["block"].to_numpy() if "block" in good and good["block"].nunique() > 1 else None
+    rsm = fit_rsm(X, good["angle"].to_numpy(), space, blocks=blocks)
     write_csv(out_dir / "anova.csv", rsm.anova)
 
     info = design_of(X.to_numpy(float))
@@ -208,7 +224,8 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
         coefficients_natural=rsm.coefficients_natural.to_dict(),
         equation_coded=rsm.equation("coded"), equation_natural=rsm.equation("natural"),
         optimum=optimum, warnings=warnings_, region_adjustments=region_notes,
-        dropped=dropped + dropped_extra)
+        dropped=dropped + dropped_extra,
+        replication={**plan.to_json(), "blocks_in_fit": blocks is not None})
     summary.write(out_dir)
     return summary
 

@@ -34,22 +34,30 @@ class ChainResult:
 
 
 def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
-                 log=lambda msg: None) -> ChainResult:
-    """PB -> steepest -> CCD -> surrogates -> verify -> report, each stage into its folder."""
+                 log=lambda msg: None, replicates: int | str | None = None) -> ChainResult:
+    """PB -> steepest -> CCD -> surrogates -> verify -> report, each stage into its folder.
+
+    ``replicates`` (N or "auto") replicates PB and the CCD (auto: sized by their own pilots)
+    and runs every steepest-ascent step as many times as PB's design was replicated."""
     d = Path(campaign_dir)
     log("stage 1/6: Plackett-Burman screening")
-    pb = run_pb(config, d / "pb", evaluator=evaluator)
+    pb = run_pb(config, d / "pb", evaluator=evaluator, replicates=replicates)
+    if pb.replication.get("replicates", 1) > 1:
+        log(f"  {pb.replication['replicates']} replicates ({pb.replication['mode']}), "
+            f"{pb.replication['simulations']} simulations")
     for n in pb.narrowed:
         log(f"  {n['reason']}: {n['factor']} narrowed from {n['from']} to {n['to']} and screened again")
     log(f"  significant: {', '.join(pb.significant) or 'none'}")
     log("stage 2/6: steepest ascent")
-    st = run_steepest(config, d / "steepest", pb_dir=d / "pb", evaluator=evaluator)
+    st = run_steepest(config, d / "steepest", pb_dir=d / "pb", evaluator=evaluator,
+                      replicates=pb.replication.get("replicates", 1))
     log(f"  factors: {', '.join(st.factors)} ({st.factor_choice})")
     log(f"  best step {st.best_step}: {st.best_angle_deg:.2f} deg")
     log("stage 3/6: central composite design")
     ccd = surrogate = verify = None
     try:
-        ccd = run_ccd(config, d / "ccd", steepest_dir=d / "steepest", evaluator=evaluator)
+        ccd = run_ccd(config, d / "ccd", steepest_dir=d / "steepest", evaluator=evaluator,
+                      replicates=replicates)
         log(f"  R2 {ccd.r2:.3f}, pred R2 {ccd.pred_r2:.3f}")
     except AnalysisError as exc:
         log(f"  CCD analysis failed: {exc}")

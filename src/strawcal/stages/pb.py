@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from ..analysis.models import pb_anova
@@ -17,7 +18,8 @@ from ..responses import read_responses
 from ..space import ParameterSpace
 from .artifacts import PBSummary, RunStatus
 from .common import atomic_stage, pareto_chart, write_csv
-from .tables import design_frame, replay_table, results_table, simulate_design, usable
+from .replicates import ReplicationPlan, parse_replicates, plan_replicates
+from .tables import design_frame, replay_table, simulate_design, usable
 
 
 def check_alpha(alpha: float) -> float:
@@ -55,11 +57,16 @@ def _narrow_for_standing(space: ParameterSpace, table: pd.DataFrame, standing: p
 @atomic_stage
 def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
            evaluator: Evaluator | None = None, alpha: float | None = None,
-           standing_rounds: int = 2) -> PBSummary:
+           standing_rounds: int = 2, replicates: int | str | None = None,
+           center_points: int | None = None) -> PBSummary:
     """Plackett-Burman screening of all factors of the config (paper section 3.1).
 
     A replayed file in natural units is coded by its own two levels per factor (the
     summary's ``coding`` and ``factors`` say which); a coded file must stay within +-1.
+    ``replicates`` (N or "auto"; default ``campaign.replicates``) runs the design in N
+    blocks of shared seeds, and ``center_points`` (default ``campaign.pb_center_points``)
+    adds centre runs to each block: the ANOVA then has a block term, a curvature term and
+    pure error. A ``block`` column in a replayed file is used the same way.
     When simulating, a design in which too many columns stood is redone (at most
     ``standing_rounds`` times) with the range of the factor most associated with standing
     halved on that side; the narrowed ranges are in the summary and later stages use them.
@@ -69,6 +76,14 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
     space = config.space
     alpha = check_alpha(config.campaign.significance_level if alpha is None else alpha)
     design_coded = plackett_burman(len(space))
+    n_centre = config.campaign.pb_center_points if center_points is None else int(center_points)
+    if n_centre < 0:
+        raise ConfigError(f"--center-points {n_centre}: give 0 or more centre runs")
+    if n_centre and responses is None:
+        design_coded = np.vstack([design_coded, np.zeros((n_centre, len(space)))])
+    spec = parse_replicates(config.campaign.replicates if replicates is None else replicates)
+    plan = ReplicationPlan(1, "fixed")
+    blocks = None
     dropped_notes: list[str] = []
     if responses is not None:
         resp = read_responses(responses, space, coded=coded, coded_limit=1.0, own_levels=not coded)
@@ -79,19 +94,28 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
             coding = f"natural units in {Path(responses).name}, coded by the file's own low and high levels"
         else:
             coding = f"coded levels in {Path(responses).name} (natural units from the config's ranges)"
-        table = replay_table(space, resp.natural, resp.coded, resp.angle)
+        table = replay_table(space, resp.natural, resp.coded, resp.angle,
+                             {"block": resp.extra["block"].to_numpy()} if "block" in resp.extra else None)
         dropped_notes = [f"{d}: empty angle" for d in resp.dropped]
+        if spec != 1:
+            raise ConfigError("--replicates applies to simulated designs; a replayed file holds its "
+                              "replicates as rows (with a 'block' column for their blocks)")
         design = table.drop(columns=["angle", "status"])
     else:
         if evaluator is None:
             raise AnalysisError("run-pb needs either --responses or a simulator")
         coding = "the config's ranges (simulated)"
+        centre = np.all(design_coded == 0, axis=1)
+        model = np.column_stack([np.ones(len(design_coded)), design_coded,
+                                 *([centre.astype(float)] if centre.any() else [])])
+        plan = plan_replicates(spec, config, space, model, evaluator, alpha, "PB")
         for round_ in range(standing_rounds + 1):
-            design = design_frame(space, design_coded)
+            design = design_frame(space, design_coded,
+                                  {"point_type": np.where(centre, "centre", "factorial")} if centre.any() else None)
             write_csv(out_dir / "design.csv", design)
             label = "PB" if round_ == 0 else f"PB (narrowed {round_})"
-            results = simulate_design(config, space, space.to_natural(design_coded), evaluator, label)
-            table = results_table(design, results)
+            table = simulate_design(config, space, design, space.to_natural(design_coded), evaluator, label,
+                                    plan.replicates)
             n_ok = int(table["angle"].notna().sum())
             standing = table["status"] == RunStatus.STANDING
             if n_ok >= len(space) + 2 or not standing.any() or round_ == standing_rounds:
@@ -104,7 +128,9 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
     good, dropped = usable(table, len(space) + 2, "Plackett-Burman")
     coded_cols = good[[f"{c}_coded" for c in space.codes]].copy()
     coded_cols.columns = space.codes
-    res = pb_anova(coded_cols, good["angle"].to_numpy(), alpha)
+    if "block" in good and good["block"].nunique() > 1:
+        blocks = good["block"].to_numpy()
+    res = pb_anova(coded_cols, good["angle"].to_numpy(), alpha, blocks=blocks)
     write_csv(out_dir / "anova.csv", res.anova)
     pvals = res.anova.set_index("source")["p"]
     pareto_chart(res.effects, pvals, alpha, out_dir / "pareto.png",
@@ -118,7 +144,10 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
         p_values={c: float(pvals[c]) for c in space.codes}, ranking=res.ranking,
         significant=res.significant, r2=res.r2, adj_r2=res.adj_r2,
         model=res.anova.iloc[0][["sum_sq", "df", "mean_sq", "F", "p"]].to_dict(),
-        dropped=dropped + dropped_notes, narrowed=narrowed)
+        dropped=dropped + dropped_notes, narrowed=narrowed,
+        replication={**plan.to_json(), "blocks_in_anova": blocks is not None,
+                     "center_points": int((np.abs(coded_cols.to_numpy()) < 1e-9).all(axis=1).sum())},
+        curvature=_curvature(res.anova))
     summary.write(out_dir)
     return summary
 
@@ -131,3 +160,12 @@ def screened_space(config: Config, pb: PBSummary) -> ParameterSpace:
         if (f["low"], f["high"]) != (g.low, g.high):
             space = space.with_range(code, f["low"], f["high"])
     return space
+
+
+def _curvature(anova: pd.DataFrame) -> dict[str, float] | None:
+    """The curvature row of a PB ANOVA with centre points (None without them)."""
+    rows = anova[anova["source"] == "Curvature"]
+    if rows.empty:
+        return None
+    r = rows.iloc[0]
+    return {"sum_sq": float(r["sum_sq"]), "F": float(r["F"]), "p": float(r["p"])}

@@ -15,7 +15,8 @@ from ..responses import read_responses
 from .artifacts import PBSummary, SteepestSummary
 from .common import atomic_stage, line_plot, write_csv
 from .pb import screened_space
-from .tables import design_frame, replay_table, results_table, simulate_design
+from .replicates import parse_replicates
+from .tables import design_frame, replay_table, simulate_design
 
 MIN_SURFACE_FACTORS = 2  # a CCD needs at least two factors (strawcal.design.doe.central_composite)
 
@@ -42,7 +43,7 @@ def choose_factors(pb: PBSummary, factors: list[str] | None) -> tuple[list[str],
 def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
                  factors: list[str] | None = None, responses: Path | None = None, coded: bool = False,
                  evaluator: Evaluator | None = None, mode: str = "paper",
-                 n_steps: int | None = None) -> SteepestSummary:
+                 n_steps: int | None = None, replicates: int | str | None = None) -> SteepestSummary:
     """Steepest ascent from the PB result (paper section 3.2, Table 8)."""
     out_dir = Path(out_dir)
     target = config.campaign.target_angle_deg
@@ -61,14 +62,21 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
         raise AnalysisError("no factors to follow: run `strawcal run-pb` first (its significant "
                             "factors are followed) or name them with --factors (e.g. C,E,G)")
     space = full_space.subset(factors)
+    n_rep = parse_replicates(config.campaign.replicates if replicates is None else replicates)
+    if n_rep == "auto":
+        raise AnalysisError("--replicates auto sizes a designed experiment (PB, CCD); give steepest "
+                            "ascent a number of replicates per step")
     if responses is not None:
         resp = read_responses(responses, space, coded=coded)
         table = replay_table(space, resp.natural, resp.coded, resp.angle)
+        table.insert(0, "step", np.arange(1, len(table) + 1))
         path_nat = resp.natural.to_numpy(float)
         dropped_rows = [f"{d}: empty angle" for d in resp.dropped]
         if len(path_nat) < 2:
             raise AnalysisError(f"{responses} holds {len(path_nat)} step(s) with an angle; a path needs "
                                 "at least 2")
+        if n_rep != 1:
+            raise AnalysisError("--replicates applies to a simulated path; a replayed file holds its runs")
     else:
         if evaluator is None:
             raise AnalysisError("steepest needs either --responses or a simulator")
@@ -78,33 +86,48 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
         design.insert(0, "step", np.arange(1, len(design) + 1))
         path_nat = space.to_natural(coded_path)
         write_csv(out_dir / "design.csv", design)
-        results = simulate_design(config, space, path_nat, evaluator, "steepest ascent")
-        table = results_table(design, results)
+        table = simulate_design(config, space, design, path_nat, evaluator, "steepest ascent", n_rep)
         dropped_rows = []
     table["relative_error_percent"] = (table["angle"] - target).abs() / target * 100
     write_csv(out_dir / "results.csv", table)
     good = table["angle"].notna()
     if not good.any():
         raise AnalysisError("every steepest-ascent run failed; see results.csv for the reasons")
-    best = int(table.loc[good, "relative_error_percent"].idxmin())
+    # each step's mean over its replicates (one run per step without replicates)
+    per = table[good].groupby("step")["angle"].agg(["mean", "std", "count"]).reindex(
+        range(1, len(path_nat) + 1))
+    per["relative_error_percent"] = (per["mean"] - target).abs() / target * 100
+    best = int(per["relative_error_percent"].idxmin()) - 1
     center = path_nat[best]
     spacing = np.abs(np.diff(path_nat, axis=0))
     half = 0.5 * spacing[min(best, len(spacing) - 1)]  # the paper: +-1 half-way to the neighbours
     for j, f in enumerate(space.factors):
         if half[j] <= 0:
             raise AnalysisError(f"factor {f.code} does not change along the path; drop it")
-    line_plot(table.index + 1, {"simulated angle": table["angle"]}, "step", "angle (deg)",
-              "Steepest ascent", out_dir / "steepest.png", hline=target)
+    line_plot(per.index, {"simulated angle" + (" (mean of replicates)" if n_rep > 1 else ""): per["mean"]},
+              "step", "angle (deg)", "Steepest ascent", out_dir / "steepest.png", hline=target)
+    steps = []
+    for i, row in enumerate(path_nat):
+        st = per.iloc[i]
+        runs = table[table["step"] == i + 1]
+        steps.append({**dict(zip(space.codes, map(float, row), strict=True)),
+                      "angle": None if np.isnan(st["mean"]) else float(st["mean"]),
+                      "angle_sd": None if np.isnan(st["std"]) else float(st["std"]),
+                      "n": int(0 if np.isnan(st["count"]) else st["count"]),
+                      "relative_error_percent": None if np.isnan(st["relative_error_percent"])
+                      else float(st["relative_error_percent"]),
+                      "status": "ok" if st["count"] == len(runs) else
+                      ", ".join(sorted(set(runs["status"].astype(str))))})
     summary = SteepestSummary(
         source=str(responses) if responses else "simulated", target_angle_deg=target,
         factors=space.codes, mode=mode, factor_choice=choice, best_step=best + 1,
-        best_angle_deg=float(table.loc[best, "angle"]),
-        best_relative_error_percent=float(table.loc[best, "relative_error_percent"]),
-        at_path_end=best in (0, len(table) - 1),
+        best_angle_deg=float(per["mean"].iloc[best]),
+        best_relative_error_percent=float(per["relative_error_percent"].iloc[best]),
+        at_path_end=best in (0, len(path_nat) - 1),
         ccd_region={c: {"center": float(center[j]), "half_range": float(half[j])}
                     for j, c in enumerate(space.codes)},
-        steps=table[[*space.codes, "angle", "relative_error_percent", "status"]].to_dict("records"),
-        dropped=dropped_rows + [f"step {i + 1}: {table.loc[i, 'status']}" for i in
-                                np.flatnonzero(~good.to_numpy())])
+        steps=steps,
+        dropped=dropped_rows + [f"step {int(r['step'])}: {r['status']}" for _, r in table[~good].iterrows()],
+        replicates=int(n_rep))
     summary.write(out_dir)
     return summary

@@ -16,18 +16,22 @@ from ..space import ParameterSpace
 from .artifacts import RunStatus
 
 
-def simulate_design(config: Config, space: ParameterSpace, natural: np.ndarray,
-                    evaluator: Evaluator, label: str) -> list[dict]:
-    """Common random numbers across the design (one seed), but replicated points (the CCD
-    centre) get successive seeds, so that replicates are independent runs (pure error)."""
-    points = [dict(zip(space.codes, map(float, row), strict=True)) for row in natural]
-    seen: dict[tuple, int] = {}
-    seeds = []
-    for row in natural:
-        key = tuple(np.round(row, 12))
-        seeds.append(config.campaign.seed + seen.get(key, 0))
-        seen[key] = seen.get(key, 0) + 1
-    return evaluator.evaluate(points, seeds, label)
+def simulate_design(config: Config, space: ParameterSpace, design: pd.DataFrame, natural: np.ndarray,
+                    evaluator: Evaluator, label: str, replicates: int = 1) -> pd.DataFrame:
+    """The results table of ``replicates`` blocks of a design (rows of ``design``, natural
+    levels ``natural``). Common random numbers across a block (one seed, so one shared
+    packing), successive seeds for a point replicated within the design (the CCD centre:
+    independent runs, pure error), and other seeds again for each further block
+    (``strawcal.stages.replicates.block_seeds``); a ``block`` column says which."""
+    from .replicates import block_seeds
+
+    seeds, blocks = block_seeds(config, natural, replicates)
+    points = [dict(zip(space.codes, map(float, row), strict=True)) for row in natural] * replicates
+    results = evaluator.evaluate(points, seeds, label)
+    full = pd.concat([design] * replicates, ignore_index=True)
+    if replicates > 1:
+        full["block"] = blocks
+    return results_table(full, results)
 
 
 def design_frame(space: ParameterSpace, coded: np.ndarray, extra: dict[str, Any] | None = None):
