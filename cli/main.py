@@ -530,7 +530,7 @@ def verify(opts):
     Exits 0 when verified (the 90 % CI of mean - target inside +-tolerance), 3 otherwise
     (consistent or rejected; the summary is written either way)."""
     from strawcal.stages.verify import run_verify
-    from strawcal.verdict import Verdict
+    from strawcal.verdict import Verdict, intervals_text
 
     cfg, ctx, out = open_campaign(opts, "verify")
     with ctx as c:
@@ -540,6 +540,9 @@ def verify(opts):
     click.echo(Verdict(**v.equivalence).sentence()
                + (f"; about {v.seeds_needed} seeds would verify it at this scatter (power 0.8)"
                   if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")
+    if v.parameter_intervals:
+        click.echo("calibrated: " + intervals_text(v.parameter_intervals,
+                                                   {f.name: f.unit for f in cfg.space.factors}))
     if v.verdict != "verified":
         sys.exit(3)
 

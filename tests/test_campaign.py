@@ -195,6 +195,12 @@ def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tm
     g = v["parameters"]["jkr_surface_energy"]
     assert abs(35.0 + 150.0 * (g - 0.01) - 42.3) < 4.0
     assert len(s.attempts) >= 1 and s.attempts[-1] == v
+    # G's interval: the values the GP puts within the CI half-width h of the target; the true
+    # slope is 150 deg per J/m2, so its width is about 2 h / 150
+    iv = s.parameter_intervals["jkr_surface_energy"]
+    h = (hi - lo) / 2
+    assert iv["low"] <= g <= iv["high"]
+    assert iv["clipped"] or 0.4 < (iv["high"] - iv["low"]) / (2 * h / 150.0) < 2.5
     span = s.identifiability["span_percent"]  # G is pinned, C (no effect) is free
     assert span["jkr_surface_energy"] < 30 and span["rolling_friction_straw_straw"] > 80
 

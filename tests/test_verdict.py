@@ -41,15 +41,32 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     base = ["verify", "--from", "ccd", "--backend", standin, "--name", "v", "--set",
             "parameters.jkr_surface_energy.high=0.11"]
     r = CliRunner().invoke(main, [*base, "--seeds", "8", "--out", "v8"])
-    assert r.exit_code == 0 and r.output.splitlines()[-1].startswith("VERIFIED: "), r.output
+    assert r.exit_code == 0 and any(line.startswith("VERIFIED: ") for line in r.output.splitlines()), r.output
     s = json.loads((tmp_path / "v8" / "summary.json").read_text())
     for key in ("verdict", "mean_angle_deg", "ci95_deg", "tolerance_deg", "n_ok", "parameters"):
         assert key in s
     assert s["verdict"] == "verified" and s["n_ok"] == 8 and s["tolerance_deg"] == pytest.approx(0.423)
     lo, hi = s["ci95_deg"]
     assert lo < s["mean_angle_deg"] < hi
+    # each calibrated factor's interval: its ends are predicted (by the CCD's quadratic, along
+    # its profile through the optimum) at the target +- the CI's half-width
+    half = (hi - lo) / 2
+    ccd = json.loads((tmp_path / "ccd" / "summary.json").read_text())
+    profs = ccd["optimum"]["details"]["profiles"]
+    assert set(s["parameter_intervals"]) == set(profs) == set(s["parameters"])
+    for name, iv in s["parameter_intervals"].items():
+        assert iv["low"] <= iv["value"] <= iv["high"]
+        x, y = np.array(profs[name]["x"]), np.array(profs[name]["angle"])
+        for end in ("low", "high"):
+            j = int(np.argmin(np.abs(x - iv[end])))
+            assert abs(y[j] - 42.3) <= half + 1e-9
+        if not iv["clipped"]:  # one grid step further out is beyond the half-width
+            j_lo, j_hi = int(np.argmin(np.abs(x - iv["low"]))), int(np.argmin(np.abs(x - iv["high"])))
+            assert abs(y[j_lo - 1] - 42.3) > half or abs(y[j_hi + 1] - 42.3) > half
+    assert "calibrated: " in r.output and "jkr_surface_energy = " in r.output
     r = CliRunner().invoke(main, [*base, "--seeds", "3", "--tolerance-percent", "0.1", "--out", "v3"])
-    assert r.exit_code == 3 and r.output.splitlines()[-1].split(":")[0] in ("CONSISTENT", "REJECTED"), r.output
+    assert r.exit_code == 3 and any(line.split(":")[0] in ("CONSISTENT", "REJECTED")
+                                    for line in r.output.splitlines()), r.output
     assert "seeds would verify it" in r.output
     assert json.loads((tmp_path / "v3" / "summary.json").read_text())["verdict"] != "verified"
     r = CliRunner().invoke(main, ["report", "--name", "v", "--out", "."])

@@ -178,6 +178,7 @@ class MaterialDB:
                 "verified_mean_deg": v.mean_angle_deg, "verified_sd_deg": v.sd_angle_deg,
                 "relative_error_percent": v.relative_error_percent, "n_seeds": v.n_ok,
                 "verdict": v.verdict, "ci95_deg": v.ci95_deg, "tolerance_deg": v.tolerance_deg,
+                "parameter_intervals": v.parameter_intervals,
                 "liggghts_version": run.get("liggghts_version"), "model": v.model,
                 "conversion": (run.get("cohesion") or {}).get("text", CONVERSION_TEXT),
                 "cohesion_similarity_scale": (run.get("cohesion") or {}).get("similarity_scale"),

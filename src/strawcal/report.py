@@ -34,7 +34,7 @@ from .stages.artifacts import (
     VerifySummary,
 )
 from .store import atomic_write_text
-from .verdict import Verdict
+from .verdict import Verdict, intervals_text
 
 STAGES: tuple[tuple[str, str, type[StageSummary]], ...] = (
     ("pb", "Plackett-Burman screening", PBSummary),
@@ -162,6 +162,10 @@ def _replication(sec: Section, rep: dict[str, Any]) -> None:
         sec.warning(rep["note"])
 
 
+def _units(config: Config) -> dict[str, str]:
+    return {f.name: f.unit for f in config.space.factors}
+
+
 def _params_table(sec: Section, params: dict[str, float]) -> None:
     sec.table([{"parameter": k, "value": v} for k, v in params.items()], ["parameter", "value"])
 
@@ -254,6 +258,10 @@ def _verify(sec: Section, s: VerifySummary, config: Config) -> None:
         sec.p(f"Rule: {s.equivalence['rule']}." + (
             f" At this scatter about {s.seeds_needed} seeds would verify a calibration that is on target "
             "(power 0.8)." if s.verdict != "verified" and s.seeds_needed else ""))
+    if s.parameter_intervals:
+        sec.p("Calibrated values with the range predicted within the verification's 95 % CI "
+              "half-width of the target (along the surrogate's profile through the optimum): "
+              + intervals_text(s.parameter_intervals, _units(config)) + ".")
     if s.mean_angle_deg is not None:
         sec.p(f"At the calibrated parameters, {s.n_ok} fresh seeds give {s.mean_angle_deg:.2f} +- "
               f"{s.sd_angle_deg:.2f} deg, {s.relative_error_percent:.2f} % from the target "
@@ -279,6 +287,9 @@ def _bo(sec: Section, s: BOSummary) -> None:
               + (f"; 95 % interval of the mean {ci[0]:.2f}-{ci[1]:.2f} deg, which "
                  + ("contains" if v["target_in_ci95"] else "does not contain")
                  + f" the target {s.target_angle_deg:g}" if ci else "") + ".")
+    if s.parameter_intervals:
+        sec.p("Calibrated values with the range the GP predicts within the verification's 95 % CI "
+              "half-width of the target: " + intervals_text(s.parameter_intervals) + ".")
     d = s.verification_design
     if d and d["seeds_needed"] > d["max_verify"]:
         sec.warning(f"at a noise sd of {d['noise_sd_deg']:.2f} deg a verified mean within "

@@ -164,3 +164,20 @@ def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: f
         return math.inf
     se, df = _se_df(sd_deg, n, target or Target(0.0))
     return float((stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se)
+
+
+def intervals_text(intervals: dict[str, dict], units: dict[str, str] | None = None) -> str:
+    """``G = 0.080 [0.066, 0.094] J/m2, ...`` (a ``>`` or ``<`` marks an interval that runs
+    to the end of the searched range).
+
+    >>> intervals_text({"jkr_surface_energy": {"value": 0.08, "low": 0.066, "high": 0.094, "clipped": False}},
+    ...                {"jkr_surface_energy": "J/m2"})
+    'jkr_surface_energy = 0.08 [0.066, 0.094] J/m2'
+    """
+    parts = []
+    for name, iv in intervals.items():
+        unit = (units or {}).get(name, "")
+        clip = " (to the edge of the searched range)" if iv.get("clipped") else ""
+        parts.append(f"{name} = {iv['value']:.4g} [{iv['low']:.4g}, {iv['high']:.4g}]"
+                     + (f" {unit}" if unit else "") + clip)
+    return ", ".join(parts)

@@ -105,3 +105,45 @@ def closest_to(points: np.ndarray, reference: np.ndarray) -> int:
     if len(points) == 0:
         raise AnalysisError("no points on the target surface to choose from")
     return int(np.argmin(np.linalg.norm(points - reference[None, :], axis=1)))
+
+
+def profiles(predict, lower, upper, x_opt, names: list[str], n: int = 201) -> dict[str, dict[str, list[float]]]:
+    """Each factor's profile through ``x_opt``: the model's prediction along a grid of that
+    factor over [lower, upper], the others held at ``x_opt`` (natural units)."""
+    x_opt = np.asarray(x_opt, float)
+    out = {}
+    for j, name in enumerate(names):
+        grid = np.linspace(lower[j], upper[j], n)
+        X = np.repeat(x_opt[None, :], n, axis=0)
+        X[:, j] = grid
+        out[name] = {"x": grid.tolist(), "angle": np.asarray(predict(X), float).tolist()}
+    return out
+
+
+def parameter_intervals(profs: dict[str, dict[str, list[float]]], x_opt: dict[str, float],
+                        target: float, half_width: float) -> dict[str, dict[str, float | bool]]:
+    """Per factor, the values whose predicted angle lies within ``half_width`` of the target,
+    along its profile, as one interval around the calibrated value; ``clipped`` when the
+    interval reaches the end of the searched range (it may go on beyond it).
+
+    >>> p = {"G": {"x": [0.0, 0.05, 0.1, 0.15, 0.2], "angle": [30.0, 36.0, 42.0, 48.0, 54.0]}}
+    >>> parameter_intervals(p, {"G": 0.1}, 42.0, 6.0)["G"]
+    {'value': 0.1, 'low': 0.05, 'high': 0.15, 'clipped': False}
+    """
+    out = {}
+    for name, pr in profs.items():
+        x, y = np.asarray(pr["x"]), np.asarray(pr["angle"])
+        ok = np.abs(y - target) <= half_width + 1e-12
+        i = int(np.argmin(np.abs(x - x_opt[name])))
+        if not ok[i]:
+            out[name] = {"value": float(x_opt[name]), "low": float(x_opt[name]), "high": float(x_opt[name]),
+                         "clipped": False}
+            continue
+        lo = hi = i
+        while lo > 0 and ok[lo - 1]:
+            lo -= 1
+        while hi < len(x) - 1 and ok[hi + 1]:
+            hi += 1
+        out[name] = {"value": float(x_opt[name]), "low": float(x[lo]), "high": float(x[hi]),
+                     "clipped": bool(lo == 0 or hi == len(x) - 1)}
+    return out

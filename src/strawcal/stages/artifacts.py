@@ -285,6 +285,9 @@ class VerifySummary(StageSummary):
     tolerance_percent: float | None = None
     equivalence: dict[str, Any] = field(default_factory=dict)   # the whole test
     seeds_needed: int | None = None       # for verification with power 0.8 at this sd
+    # per calibrated factor: the values (along the surrogate's profile through the optimum)
+    # predicted within the verification's 95 % CI half-width of the target
+    parameter_intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @classmethod
     def _decode(cls, values):
@@ -314,6 +317,7 @@ class BOSummary(StageSummary):
     identifiability: dict[str, Any]
     ranges: dict[str, list[float]]
     optimum: Optimum | None = None
+    parameter_intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @classmethod
     def _decode(cls, values):

@@ -42,7 +42,7 @@ import pandas as pd
 from scipy.stats import norm, qmc
 
 from ..analysis.models import pure_error
-from ..analysis.optimize import target_family
+from ..analysis.optimize import parameter_intervals, profiles, target_family
 from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
@@ -253,6 +253,16 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         _pairs_plot(fam_df, out_dir / "target_surface.png", target)
     _history_plot(h, target, tol, out_dir / "history.png", attempts)
     success = bool(verified and verified["verdict"] == "verified")
+    profs, intervals = {}, {}
+    if verified:
+        def gp_natural(X):
+            return latent_predict(gp, space.to_coded(X))[0]
+        x_opt = [verified["parameters"][n] for n in space.names]
+        profs = profiles(gp_natural, [f.low for f in space.factors], [f.high for f in space.factors],
+                         x_opt, space.names)
+        if verified.get("ci95_deg"):
+            half = 0.5 * (verified["ci95_deg"][1] - verified["ci95_deg"][0])
+            intervals = parameter_intervals(profs, verified["parameters"], target, half)
     summary = BOSummary(
         factors=space.codes, target_angle_deg=target, tolerance_deg=tol,
         tolerance_percent=tolerance_percent, budget=budget, batch=batch,
@@ -266,7 +276,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         ranges={f.code: [f.low, f.high] for f in space.factors},
         optimum=Optimum(model="gp", reachable=True, parameters=verified["parameters"],
                         predicted_angle_deg=verified["predicted_angle_deg"],
-                        rule=ident.get("rule", "")) if verified else None)
+                        rule=ident.get("rule", ""), details={"profiles": profs}) if verified else None,
+        parameter_intervals=intervals)
     summary.write(out_dir)
     return summary
 

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..analysis.models import fit_rsm, quadratic_matrix, stationary_point
-from ..analysis.optimize import closest_to, in_region, target_family
+from ..analysis.optimize import closest_to, in_region, profiles, target_family
 from ..campaign import Evaluator
 from ..config import Config
 from ..design.doe import central_composite, rotatable_alpha
@@ -271,6 +271,10 @@ def optimise_to_target(predict, space: ParameterSpace, target: float, config: Co
                            for j, f in enumerate(space.factors)},
                 "correlations": pd.DataFrame(nat_all, columns=space.names).corr().round(3).to_dict()
                 if len(fam.points) > 2 else {}})
+    lo_c, hi_c = np.full(k, -bound), np.full(k, bound)
+    details["profiles"] = profiles(lambda X: predict(space.to_coded(X)), space.to_natural(lo_c[None, :])[0],
+                                   space.to_natural(hi_c[None, :])[0],
+                                   [best["parameters"][n] for n in space.names], space.names)
     return Optimum(
         model="rsm", reachable=True, parameters=best["parameters"],
         predicted_angle_deg=best["predicted_angle_deg"], inside_design_region=inside,

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from ..analysis.optimize import in_region
+from ..analysis.optimize import in_region, profiles
 from ..config import Config
 from ..design.doe import point_types
 from ..errors import AnalysisError, InputError
@@ -164,6 +164,7 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
             rule="inverse PSO (10 restarts) of (prediction - target)^2 inside the data's ranges; of the "
                  "restarts within 0.1 deg of the target, the one closest to the design centre",
             details={"hits_target": bool(hits),
+                     "profiles": profiles(full[model_name], lower, upper, inv["x"], names),
                      "predicted_by_models": {m: float(full[m](inv["x"][None, :])[0]) for m in full},
                      "restarts": len(sols),
                      "spread": {n: {"min": float(sols[:, j].min()), "max": float(sols[:, j].max()),

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.optimize import parameter_intervals
 from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
@@ -39,6 +40,10 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
         raise AnalysisError(f"--tolerance-percent {tol_pct!r} must lie in (0, 50], e.g. 1")
     v = equivalence_verdict(angles.tolist(), config.target(), target * tol_pct / 100)
     mean = float(angles.mean()) if angles.size else None
+    intervals = {}
+    if v.ci95_deg and opt.details.get("profiles"):
+        half = 0.5 * (v.ci95_deg[1] - v.ci95_deg[0])
+        intervals = parameter_intervals(opt.details["profiles"], opt.parameters, target, half)
     summary = VerifySummary(
         source=str(ccd_dir), model=opt.model, parameters=opt.parameters, seeds=seeds,
         target_angle_deg=target, predicted_angle_deg=opt.predicted_angle_deg,
@@ -50,6 +55,7 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
         verdict=v.verdict, ci95_deg=v.ci95_deg, tolerance_deg=v.tolerance_deg,
         tolerance_percent=tol_pct, equivalence=v.to_json(),
         seeds_needed=seeds_for_equivalence(v.sd_angle_deg, v.tolerance_deg, config.target())
-        if v.sd_angle_deg else None)
+        if v.sd_angle_deg else None,
+        parameter_intervals=intervals)
     summary.write(out_dir)
     return summary
