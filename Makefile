@@ -3,6 +3,7 @@
 #   make run                       # the quick campaign of the default wheat-straw config
 #   make campaign CONFIG=my.toml CAMPAIGN=mine FIDELITY=quick JOBS=2
 #   make bo CAMPAIGN=mine BO_ARGS="--budget 70 --max-verify 30"   # Bayesian optimisation
+#   make standard                  # multi-fidelity calibration quick -> standard (hours)
 PYTHON   ?= python3
 CONFIG   ?=
 CAMPAIGN ?= wheat_straw
@@ -13,7 +14,7 @@ BO_ARGS  ?=
 DIR      := runs/$(CAMPAIGN)
 ARGS     := $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN) --fidelity $(FIDELITY) $(if $(JOBS),--jobs $(JOBS)) $(EXTRA)
 
-.PHONY: setup test run campaign pb steepest ccd pso-bp verify report bo clean-campaign
+.PHONY: setup test run campaign pb steepest ccd pso-bp verify report bo standard clean-campaign
 
 setup:
 	bash .ci/setup
@@ -61,6 +62,17 @@ bo: $(DIR)/bo/summary.json
 
 $(DIR)/bo/summary.json: $(CONFIG)
 	strawcal calibrate --method bo $(ARGS) $(BO_ARGS)
+
+# multi-fidelity calibration to the paper's scale: co-kriging over quick and standard runs,
+# verification at standard with a 95 % CI half-width of at most 2 deg (MF_ARGS: --budget,
+# --costs, --ci-half-width); exits 3 when the goal is not reached (the summary is kept)
+MF_ARGS ?=
+standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
+	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
+
+runs/$(CAMPAIGN)_standard/mfbo/summary.json: $(CONFIG)
+	strawcal calibrate --method mfbo --fidelities quick,standard $(if $(CONFIG),--config $(CONFIG)) \
+	  --name $(CAMPAIGN)_standard $(if $(JOBS),--jobs $(JOBS)) $(MF_ARGS)
 
 clean-campaign:
 	rm -rf $(DIR)

@@ -589,12 +589,21 @@ def campaign(opts):
 @config_options
 @simulation_options
 @out_option
-@click.option("--method", type=click.Choice(["bo"]), default="bo", show_default=True,
-              help="Calibration method (bo: Gaussian-process Bayesian optimisation to the target).")
+@click.option("--method", type=click.Choice(["bo", "mfbo"]), default="bo", show_default=True,
+              help="bo: Gaussian-process Bayesian optimisation at --fidelity; mfbo: multi-fidelity "
+                   "(co-kriging over --fidelities, verification at the highest).")
+@click.option("--fidelities", default=None, metavar="LOW,HIGH",
+              help="mfbo: the fidelities, cheap first, e.g. quick,standard.")
+@click.option("--costs", default=None, metavar="F=C,...",
+              help="mfbo: relative cost per run of each fidelity, e.g. quick=1,standard=38 "
+                   "(default: from the fidelity table's measured run times).")
+@click.option("--ci-half-width", type=float, default=None,
+              help="mfbo: the 95 %% CI half-width (deg) the verification must reach (default 2).")
 @click.option("--factors", default=None,
               help="Factors, e.g. C,E,G (default: PB's significant, else the config's bo_factors).")
-@click.option("--budget", type=click.IntRange(1, 100000), default=None,
-              help="Most simulations, verification included (default: config).")
+@click.option("--budget", type=click.IntRange(1, 10000000), default=None,
+              help="bo: most simulations, verification included (default: config); mfbo: most cost "
+                   "units (a run costs its fidelity's cost; default 20 high-fidelity runs).")
 @click.option("--tolerance-percent", type=float, default=None,
               help="Stop when a verified mean is this close (default: config, 1 %).")
 @target_option
@@ -606,7 +615,11 @@ def calibrate(opts):
     from strawcal.stages.bo import run_bo_stage
     from strawcal.stages.tables import parse_factors
 
-    log(f"method {opts['method']}: Gaussian-process Bayesian optimisation to the target")
+    if opts["method"] == "mfbo":
+        return _calibrate_mfbo(opts)
+    for flag, key in (("--fidelities", "fidelities"), ("--costs", "costs"), ("--ci-half-width", "ci_half_width")):
+        if opts[key] is not None:
+            raise ConfigError(f"{flag} applies to --method mfbo")
     cfg, ctx, out = open_campaign(opts, "bo")
     with ctx as c:
         s = run_bo_stage(cfg, c.folder, c.evaluator, out=out, factors=parse_factors(opts["factors"]),
@@ -623,6 +636,74 @@ def calibrate(opts):
                   + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
                + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg" if v and v.get("ci95_deg") else "")
                + f"; noise sd {s.noise['gp_white_noise_sd_deg']:.2f} deg. Outputs in {out}/")
+    if not s.success:
+        sys.exit(3)
+
+
+# measured seconds per run on 2 cores (README fidelity table): the default relative costs
+MEASURED_RUN_S = {"tiny": 4.8, "quick": 15.6, "standard": 600.0}
+
+
+def _calibrate_mfbo(opts):
+    from strawcal_cli.progress import printer
+
+    from strawcal.campaign import Evaluator
+    from strawcal.stages.artifacts import PBSummary
+    from strawcal.stages.mfbo import run_mfbo
+    from strawcal.stages.pb import screened_space
+    from strawcal.stages.tables import parse_factors
+    from strawcal.verdict import Verdict, intervals_text
+
+    if not opts["fidelities"]:
+        raise ConfigError("--method mfbo needs --fidelities LOW,HIGH, e.g. quick,standard")
+    fids = [f.strip() for f in opts["fidelities"].split(",") if f.strip()]
+    if len(fids) != 2 or fids[0] == fids[1]:
+        raise ConfigError(f"--fidelities {opts['fidelities']!r} must name two different fidelities, cheap "
+                          "first, e.g. quick,standard")
+    if "fidelity" in opts.given:
+        raise ConfigError("--method mfbo runs at --fidelities; drop --fidelity")
+    cfg, ctx, out = open_campaign(opts, "mfbo")
+    for f in fids:
+        cfg.fidelity(f)
+    if opts["costs"]:
+        costs = {}
+        for item in opts["costs"].split(","):
+            name, _, value = item.partition("=")
+            try:
+                costs[name.strip()] = float(value)
+            except ValueError:
+                raise ConfigError(f"--costs {opts['costs']!r} must look like quick=1,standard=38") from None
+    else:
+        missing = [f for f in fids if f not in MEASURED_RUN_S]
+        if missing:
+            raise ConfigError(f"no measured run time for {', '.join(missing)}; give --costs")
+        costs = {f: MEASURED_RUN_S[f] / MEASURED_RUN_S[fids[0]] for f in fids}
+    if set(costs) != set(fids):
+        raise ConfigError(f"--costs must give each of {', '.join(fids)} a cost")
+    budget = opts["budget"] or 20 * costs[fids[1]]
+    with ctx as c:
+        ev = c.evaluator
+        evs = {f: Evaluator(cfg, c.folder, fidelity=f, jobs=ev.jobs, executor=ev.executor_kind,
+                            scheduler=ev.scheduler, backend=ev.backend, retry_failed=ev.retry_failed,
+                            progress=printer(opts["quiet"]), log=log) for f in fids}
+        space = cfg.space
+        factors = parse_factors(opts["factors"])
+        if PBSummary.exists(c.folder / "pb"):
+            pb = PBSummary.read(c.folder / "pb")
+            space = screened_space(cfg, pb)
+            factors = factors or pb.significant or None
+        factors = factors or cfg.campaign.bo_factors.split(",")
+        tol = opts["tolerance_percent"] or cfg.campaign.tolerance_percent
+        s = run_mfbo(cfg, out, evs, factors=factors, costs=costs, space=space, target=opts["target"],
+                     tolerance_percent=tol, budget=budget, ci_half_width_deg=opts["ci_half_width"] or 2.0,
+                     max_verify=opts["max_verify"] or 40, log=log)
+    v = s.verification
+    if v:
+        click.echo(Verdict(**v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} deg)")
+        click.echo("calibrated: " + intervals_text(s.parameter_intervals, {f.name: f.unit for f in cfg.space.factors}))
+    click.echo(f"{'goal reached' if s.success else 'goal NOT reached'}: cost {s.cost_used:g} of {s.budget:g} ("
+               + ", ".join(f"{f}: {d['simulations']} runs" for f, d in s.per_fidelity.items())
+               + f"; rho {s.rho:.2f}). Outputs in {out}/")
     if not s.success:
         sys.exit(3)
 

@@ -72,3 +72,17 @@ def blocked_g_trend(parameters, seed):
     key = hashlib.sha256(json.dumps([sorted(parameters.items()), seed]).encode()).digest()
     own = float(np.random.default_rng(int.from_bytes(key[:8], "little")).normal(0.0, 1.0))
     return 35.0 + 150.0 * (parameters["jkr_surface_energy"] - 0.01) + block + own
+
+
+def two_fidelity(parameters, seed, fidelity="quick"):
+    """A two-fidelity stand-in with a known answer: at "standard" the angle is
+    30 + 200 (G - 0.01) + 20 (C - 0.14) with seed noise of sd 3 deg (the target 42.3 lies on
+    G = 0.0715 - 0.1 (C - 0.14)); at "quick" it is biased (4 deg lower, 0.8 of the slope) with
+    seed noise of sd 2 deg."""
+    import numpy as np
+    g, c = parameters["jkr_surface_energy"], parameters["rolling_friction_straw_straw"]
+    high = 30.0 + 200.0 * (g - 0.01) + 20.0 * (c - 0.14)
+    rng = np.random.default_rng([seed, 7 if fidelity == "standard" else 3])
+    if fidelity == "standard":
+        return high + float(rng.normal(0.0, 3.0))
+    return 0.8 * high + 0.2 * 30.0 - 4.0 + float(rng.normal(0.0, 2.0))

@@ -140,7 +140,7 @@ def test_html_report_is_well_formed_and_says_what_the_markdown_says(config, tmp_
     assert p.stack == []
     assert p.h2 == ["Inputs", "Plackett-Burman screening", "Steepest ascent", "Central composite design",
                     "Surrogates: RSM, PSO-BP, Gaussian process", "Verification", "Bayesian optimisation",
-                    "Failed runs"]
+                    "Multi-fidelity calibration", "Failed runs"]
     assert all((d / "report" / src).is_file() for src in p.imgs) and len(p.imgs) >= 8
     assert p.tables == sum(line.startswith("|---") for line in md.splitlines()) and p.tables >= 5
     import html as html_lib

@@ -47,9 +47,10 @@ class Progress:
         return per * (self.total - self.done)
 
 
-def load_backend(spec: str) -> Callable[[dict[str, float], int], float]:
+def load_backend(spec: str) -> Callable[..., float]:
     """``python:MODULE:FUNCTION`` -> the callable f(parameters, seed) -> angle in degrees
-    (or a dict with ``status``, ``reason`` and ``angle_deg``, e.g. for a standing column)."""
+    (or a dict with ``status``, ``reason`` and ``angle_deg``, e.g. for a standing column).
+    A function with a ``fidelity`` keyword gets the run's fidelity (multi-fidelity stand-ins)."""
     parts = spec.split(":")
     if len(parts) != 3 or parts[0] != "python" or not parts[1] or not parts[2]:
         raise ConfigError(f"--backend {spec!r} must be 'liggghts' or 'python:MODULE:FUNCTION'")
@@ -61,6 +62,15 @@ def load_backend(spec: str) -> Callable[[dict[str, float], int], float]:
     if not callable(fn):
         raise ConfigError(f"--backend {spec!r}: {parts[1]}.{parts[2]} is not a callable")
     return fn
+
+
+def takes_fidelity(fn) -> bool:
+    """Whether a Python backend accepts a ``fidelity`` keyword."""
+    import inspect
+    try:
+        return "fidelity" in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 @dataclass
@@ -98,7 +108,8 @@ def run_task(task: Task) -> dict[str, Any]:
                     seed=task.seed, fidelity=task.fidelity, run_dir=str(out),
                     liggghts_version=task.backend, angle_method=task.backend)
     try:
-        answer = fn(dict(task.parameters), task.seed)
+        answer = (fn(dict(task.parameters), task.seed, fidelity=task.fidelity) if takes_fidelity(fn)
+                  else fn(dict(task.parameters), task.seed))
         if isinstance(answer, dict):  # {"status": "standing", "reason": ...} or {"angle_deg": ...}
             res.status = str(answer.get("status", "ok"))
             res.reason = str(answer.get("reason", ""))
@@ -172,7 +183,10 @@ class Evaluator:
         full = {**self.config.space.defaults(),
                 **{self.config.space.factor(k).name: float(v) for k, v in params.items()}}
         self.config.space.validate_point(full)
-        payload = json.dumps({"p": full, "seed": seed, "backend": self.backend}, sort_keys=True)
+        key = {"p": full, "seed": seed, "backend": self.backend}
+        if takes_fidelity(load_backend(self.backend)):  # a multi-fidelity stand-in: runs differ by it
+            key["fidelity"] = self.fidelity
+        payload = json.dumps(key, sort_keys=True)
         return full, hashlib.sha256(payload.encode()).hexdigest()[:16], self.backend
 
     def evaluate(self, points: list[dict[str, float]], seeds: list[int], label: str) -> list[dict]:

@@ -26,6 +26,7 @@ from .errors import StrawcalError
 from .stages.artifacts import (
     BOSummary,
     CCDSummary,
+    MFBOSummary,
     PBSummary,
     RunStatus,
     StageSummary,
@@ -43,6 +44,7 @@ STAGES: tuple[tuple[str, str, type[StageSummary]], ...] = (
     ("pso-bp", "Surrogates: RSM, PSO-BP, Gaussian process", SurrogateSummary),
     ("verify", "Verification", VerifySummary),
     ("bo", "Bayesian optimisation", BOSummary),
+    ("mfbo", "Multi-fidelity calibration", MFBOSummary),
 )
 
 
@@ -308,6 +310,20 @@ def _bo(sec: Section, s: BOSummary) -> None:
                   f"{', '.join(free)}; their values come from the rule above.")
 
 
+def _mfbo(sec: Section, s: MFBOSummary, config: Config) -> None:
+    v = s.verification
+    if v:
+        sec.key(Verdict(**v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} "
+                f"deg; the goal was {s.ci_half_width_goal_deg:g}).")
+    sec.p(f"Fidelities {' -> '.join(s.fidelities)} (verification at {s.fidelities[-1]} only), costs "
+          + ", ".join(f"{f} {c:g}" for f, c in s.costs.items()) + f" per run; cost used {s.cost_used:g} of "
+          f"{s.budget:g}: " + ", ".join(f"{f} {d['simulations']} runs" for f, d in s.per_fidelity.items())
+          + f". Co-kriging rho {s.rho:.2f}.")
+    if s.parameter_intervals:
+        sec.p("Calibrated values with the range predicted within the verification's 95 % CI half-width "
+              "of the target: " + intervals_text(s.parameter_intervals, _units(config)) + ".")
+
+
 def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
     """Everything the report templates show, from the stage folders present."""
     d = Path(campaign_dir)
@@ -356,6 +372,8 @@ def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
             _verify(sec, s, config)
         elif isinstance(s, BOSummary):
             _bo(sec, s)
+        elif isinstance(s, MFBOSummary):
+            _mfbo(sec, s, config)
         for png in sorted(sdir.glob("*.png")):
             sec.figure((Path("..") / stage / png.name).as_posix(), png.stem.replace("_", " "))
     failed = Section("Failed runs")

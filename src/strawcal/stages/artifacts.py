@@ -325,9 +325,38 @@ class BOSummary(StageSummary):
         return {**values, "optimum": Optimum.from_json(opt) if opt else None}
 
 
+@dataclass(frozen=True)
+class MFBOSummary(StageSummary):
+    STAGE: ClassVar[str] = "mfbo"
+    COMMAND: ClassVar[str] = "calibrate --method mfbo"
+
+    factors: list[str]
+    fidelities: list[str]                 # low first, the verifying (highest) last
+    costs: dict[str, float]
+    target_angle_deg: float
+    tolerance_deg: float
+    budget: float
+    cost_used: float
+    per_fidelity: dict[str, dict[str, float]]
+    ci_half_width_goal_deg: float
+    success: bool                         # verified or consistent at the goal's CI width
+    rho: float
+    noise: dict[str, Any]
+    verification: dict[str, Any] | None
+    attempts: list[dict[str, Any]]
+    parameters: dict[str, float] | None
+    parameter_intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
+    optimum: Optimum | None = None
+
+    @classmethod
+    def _decode(cls, values):
+        opt = values.get("optimum")
+        return {**values, "optimum": Optimum.from_json(opt) if opt else None}
+
+
 STAGES: dict[str, type[StageSummary]] = {
     c.STAGE: c for c in (PBSummary, SteepestSummary, CCDSummary, SurrogateSummary, VerifySummary,
-                         BOSummary)}
+                         BOSummary, MFBOSummary)}
 
 
 def read_optimum(stage_dir: Path) -> tuple[Optimum, str]:
@@ -337,7 +366,8 @@ def read_optimum(stage_dir: Path) -> tuple[Optimum, str]:
         stage = json.loads(path.read_text()).get("stage") if path.is_file() else None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         stage = None
-    cls = {"ccd": CCDSummary, "pso-bp": SurrogateSummary, "bo": BOSummary}.get(stage, CCDSummary)
+    cls = {"ccd": CCDSummary, "pso-bp": SurrogateSummary, "bo": BOSummary,
+           "mfbo": MFBOSummary}.get(stage, CCDSummary)
     s = cls.read(stage_dir)
     if s.optimum is None:
         raise InputError(f"{stage_dir} holds no optimum to verify (the search verified nothing)")

@@ -1,0 +1,70 @@
+"""Multi-fidelity calibration on a two-fidelity stand-in with a known high-fidelity answer."""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from strawcal_cli.main import main
+
+from strawcal.campaign import Evaluator
+from strawcal.stages.mfbo import CoKriging, run_mfbo
+
+MF = "python:tests.backends:two_fidelity"
+
+
+def test_cokriging_recovers_rho_and_the_high_fidelity_surface():
+    rng = np.random.default_rng(0)
+    xl = rng.uniform(-1, 1, (30, 1))
+    xh = rng.uniform(-1, 1, (8, 1))
+
+    def high(x):
+        return 40 + 5 * x[:, 0]
+
+    def low(x):
+        return 0.8 * high(x) + 2
+    m = CoKriging(xl, low(xl) + rng.normal(0, 0.2, 30), xh, high(xh) + rng.normal(0, 0.2, 8))
+    assert m.rho == pytest.approx(1.25, abs=0.2)
+    grid = np.linspace(-1, 1, 21)[:, None]
+    mu = m.predict(grid)[0]
+    assert np.max(np.abs(mu - high(grid))) < 0.6
+
+
+def test_mfbo_calibrates_to_the_known_answer_and_verifies_at_the_high_fidelity_only(config, tmp_path):
+    evs = {f: Evaluator(config, tmp_path / "c", fidelity=f, backend=MF, jobs=2) for f in ("quick", "standard")}
+    s = run_mfbo(config, tmp_path / "c" / "mfbo", evs, factors=["C", "G"],
+                 costs={"quick": 1.0, "standard": 20.0}, budget=2000, ci_half_width_deg=2.0)
+    assert s.success and s.cost_used <= 2000
+    v = s.verification
+    assert v["fidelity"] == "standard" and v["verdict"] in ("verified", "consistent")
+    assert v["ci95_half_width_deg"] <= 2.0 and v["ci95_deg"][0] <= 42.3 + 2 * 2.0
+    p = s.parameters
+    # the target line at the high fidelity: G = 0.0715 - 0.1 (C - 0.14)
+    assert p["jkr_surface_energy"] == pytest.approx(0.0715 - 0.1 * (p["rolling_friction_straw_straw"] - 0.14),
+                                                    abs=0.012)
+    import pandas as pd
+    h = pd.read_csv(tmp_path / "c" / "mfbo" / "history.csv")
+    assert set(h.loc[h["kind"] == "verify", "fidelity"]) == {"standard"}
+    assert (h["fidelity"] == "quick").sum() >= 5 and s.per_fidelity["quick"]["cost"] == (h["fidelity"] == "quick").sum()
+    iv = s.parameter_intervals["jkr_surface_energy"]
+    assert iv["low"] <= p["jkr_surface_energy"] <= iv["high"]
+
+
+def test_calibrate_mfbo_cli(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["calibrate", "--method", "mfbo", "--fidelities", "quick,standard",
+                                  "--costs", "quick=1,standard=20", "--budget", "2000", "--backend", MF,
+                                  "--factors", "C,G", "--name", "m", "--quiet",
+                                  "--set", "parameters.jkr_surface_energy.high=0.11"])
+    assert r.exit_code in (0, 3), r.output
+    s = json.loads((tmp_path / "runs/m/mfbo/summary.json").read_text())
+    for key in ("verdict", "mean_angle_deg", "ci95_deg", "tolerance_deg", "n_ok"):
+        assert key in s["verification"]
+    assert "parameters" in s and (r.exit_code == 0) == s["success"]
+    r = CliRunner().invoke(main, ["calibrate", "--method", "mfbo", "--backend", MF])
+    assert r.exit_code == 2 and "needs --fidelities" in r.output
+    r = CliRunner().invoke(main, ["calibrate", "--costs", "quick=1", "--backend", MF])
+    assert r.exit_code == 2 and "applies to --method mfbo" in r.output
+    r = CliRunner().invoke(main, ["report", "--name", "m"])
+    assert r.exit_code == 0
+    assert "Multi-fidelity calibration" in (tmp_path / "runs/m/report/report.md").read_text()
