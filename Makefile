@@ -1,6 +1,7 @@
 # strawcal batch campaigns. Each stage target depends on the previous stage's output
 # files, so `make -k campaign` resumes where it stopped (finished runs are reused).
-#   make run                       # the quick campaign of the default wheat-straw config
+#   make run                       # the main job: the quick classic chain of the default config
+#   make classic                   # the same: PB -> steepest -> CCD -> surrogates -> verify
 #   make campaign CONFIG=my.toml CAMPAIGN=mine FIDELITY=quick JOBS=2
 #   make bo CAMPAIGN=mine BO_ARGS="--budget 70 --max-verify 30"   # Bayesian optimisation
 #   make standard                  # multi-fidelity calibration quick -> standard (hours)
@@ -14,7 +15,7 @@ BO_ARGS  ?=
 DIR      := runs/$(CAMPAIGN)
 ARGS     := $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN) --fidelity $(FIDELITY) $(if $(JOBS),--jobs $(JOBS)) $(EXTRA)
 
-.PHONY: setup test run campaign pb steepest ccd pso-bp verify report bo standard clean-campaign
+.PHONY: setup test run classic campaign pb steepest ccd pso-bp verify report bo standard clean-campaign
 
 setup:
 	bash .ci/setup
@@ -23,7 +24,11 @@ test:
 	$(PYTHON) -m ruff check .
 	$(PYTHON) -m pytest -q
 
+# the main job: of the two methods within 20 minutes at quick, the classic chain gives the
+# better verdict (README: consistent, if with a wide interval; BO with 70 runs: rejected)
 run: campaign
+
+classic: campaign
 
 campaign: $(DIR)/report/report.md
 
@@ -56,12 +61,13 @@ $(DIR)/report/report.md: $(DIR)/verify/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
 
 # BO on PB's significant factors when the campaign has a PB stage, else on the config's
-# bo_factors; a search that ends unverified exits with status 3 (its summary is kept)
+# bo_factors; a search that ends unverified exits with status 3 (its summary holds the
+# verdict) and the report is written either way
 bo: $(DIR)/bo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)
 
 $(DIR)/bo/summary.json: $(CONFIG)
-	strawcal calibrate --method bo $(ARGS) $(BO_ARGS)
+	strawcal calibrate --method bo $(ARGS) $(BO_ARGS) || [ $$? -eq 3 ]
 
 # multi-fidelity calibration to the paper's scale: co-kriging over quick and standard runs,
 # verification at standard with a 95 % CI half-width of at most 2 deg (MF_ARGS: --budget,
