@@ -598,7 +598,7 @@ def campaign(opts):
               help="mfbo: relative cost per run of each fidelity, e.g. quick=1,standard=38 "
                    "(default: from the fidelity table's measured run times).")
 @click.option("--ci-half-width", type=float, default=None,
-              help="mfbo: the 95 %% CI half-width (deg) the verification must reach (default 2).")
+              help="mfbo: the 95 % CI half-width (deg) the verification must reach (default 2).")
 @click.option("--factors", default=None,
               help="Factors, e.g. C,E,G (default: PB's significant, else the config's bo_factors).")
 @click.option("--budget", type=click.IntRange(1, 10000000), default=None,
