@@ -151,10 +151,22 @@ def seeds_for_equivalence(sd_deg: float, tolerance_deg: float, target: Target | 
     (4, 51)
     """
     t = target or Target(0.0)
-    for n in range(2, most + 1):
-        se, df = _se_df(sd_deg, n, t)
-        if (stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se <= tolerance_deg:
+    z = stats.norm.ppf(0.95) + stats.norm.ppf(power)
+    floor = 0.0 if t.exact else t.sd_deg / math.sqrt(t.n)  # the target's own SE: n cannot beat it
+    if z * floor >= tolerance_deg:
+        return most
+    # the normal approximation is a lower bound; step up from it with the t quantiles
+    n = max(2, int(z**2 * sd_deg**2 / max(tolerance_deg**2 / 1.0 - (z * floor) ** 2, 1e-300) * 0.9))
+    def enough(m):
+        se, df = _se_df(sd_deg, m, t)
+        return (stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se <= tolerance_deg
+
+    while n <= most:
+        if enough(n):
+            while n > 2 and enough(n - 1):  # back to the fewest (the steps grow with n)
+                n -= 1
             return n
+        n += max(1, n // 200)
     return most
 
 
