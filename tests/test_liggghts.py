@@ -213,3 +213,31 @@ def test_sigkilled_campaign_leaves_no_liggghts_running(liggghts, tmp_path):
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert not left, f"LIGGGHTS processes {left} outlived their SIGKILLed campaign"
+
+
+def test_replicated_screening_and_a_verdict_on_real_liggghts(liggghts, tmp_path, monkeypatch, paper):
+    """Issue 14 at tiny on the real binary: a PB design in 2 blocks of shared seeds (one
+    packing per block) with a block term, and a verification judged by the equivalence test."""
+    import pandas as pd
+    monkeypatch.chdir(tmp_path)
+    particle = ["--set", 'material.straw.density_mode="particle"', "--set",
+                "parameters.jkr_surface_energy.high=0.11"]
+    r = CliRunner().invoke(main, ["run-pb", "--fidelity", "tiny", "--replicates", "2", "--name", "rep",
+                                  "--quiet", *particle])
+    assert r.exit_code == 0, r.output
+    assert "replicates: 2 (fixed; 24 simulations)" in r.output
+    t = pd.read_csv(tmp_path / "runs/rep/pb/results.csv")
+    assert len(t) == 24 and t.groupby("block")["seed"].nunique().tolist() == [1, 1]
+    assert len(list((tmp_path / "runs/rep/packings").glob("*/result.json"))) == 2
+    a = pd.read_csv(tmp_path / "runs/rep/pb/anova.csv").set_index("source")
+    assert a.loc["Block", "df"] == 1 and a.loc["Pure Error", "df"] >= 1
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(paper / "table10_ccd.csv"), "--factors", "C,E,G",
+                                  "--out", "ccd", *particle])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["verify", "--from", "ccd", "--fidelity", "tiny", "--seeds", "3",
+                                  "--name", "rep", "--quiet", *particle])
+    s = json.loads((tmp_path / "runs/rep/verify/summary.json").read_text())
+    assert s["verdict"] in ("verified", "consistent", "rejected") and s["n_ok"] + sum(
+        run["status"] != "ok" for run in s["runs"]) == 3
+    assert r.exit_code == (0 if s["verdict"] == "verified" else 3), r.output
+    assert any(line.startswith(s["verdict"].upper() + ":") for line in r.output.splitlines())
