@@ -640,16 +640,12 @@ def calibrate(opts):
         sys.exit(3)
 
 
-# measured seconds per run on 2 cores (README fidelity table): the default relative costs
-MEASURED_RUN_S = {"tiny": 4.8, "quick": 15.6, "standard": 600.0}
-
-
 def _calibrate_mfbo(opts):
     from strawcal_cli.progress import printer
 
     from strawcal.campaign import Evaluator
     from strawcal.stages.artifacts import PBSummary
-    from strawcal.stages.mfbo import run_mfbo
+    from strawcal.stages.mfbo import default_costs, run_mfbo
     from strawcal.stages.pb import screened_space
     from strawcal.stages.tables import parse_factors
     from strawcal.verdict import Verdict, intervals_text
@@ -674,10 +670,7 @@ def _calibrate_mfbo(opts):
             except ValueError:
                 raise ConfigError(f"--costs {opts['costs']!r} must look like quick=1,standard=38") from None
     else:
-        missing = [f for f in fids if f not in MEASURED_RUN_S]
-        if missing:
-            raise ConfigError(f"no measured run time for {', '.join(missing)}; give --costs")
-        costs = {f: MEASURED_RUN_S[f] / MEASURED_RUN_S[fids[0]] for f in fids}
+        costs = default_costs(fids)
     if set(costs) != set(fids):
         raise ConfigError(f"--costs must give each of {', '.join(fids)} a cost")
     budget = opts["budget"] or 20 * costs[fids[1]]

@@ -43,8 +43,24 @@ from .artifacts import MFBOSummary, Optimum
 from .bo import reference_point
 from .common import atomic_stage, write_csv
 
+# seconds per run on the 2-core build machine (README fidelity table): the default costs
+MEASURED_RUN_S = {"tiny": 4.8, "quick": 15.6, "standard": 600.0}
 RHO_GRID = np.linspace(0.25, 2.0, 15)
 MIN_HIGH_FOR_RHO = 6
+
+
+def default_costs(fidelities: list[str]) -> dict[str, float]:
+    """Relative costs from the measured run times, the cheapest fidelity 1.
+
+    >>> default_costs(["quick", "standard"])["standard"]
+    38.46153846153846
+    """
+    missing = [f for f in fidelities if f not in MEASURED_RUN_S]
+    if missing:
+        from ..errors import ConfigError
+        raise ConfigError(f"no measured run time for fidelity {', '.join(missing)}; give --costs "
+                          "NAME=COST,... (relative cost per run)")
+    return {f: MEASURED_RUN_S[f] / MEASURED_RUN_S[fidelities[0]] for f in fidelities}
 
 
 class CoKriging:
