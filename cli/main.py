@@ -124,14 +124,10 @@ replicates_option = click.option(
 
 
 def _replication_line(rep: dict) -> str:
-    if not rep or rep.get("replicates", 1) == 1 and rep.get("mode") != "auto":
-        return ""
-    line = f"replicates: {rep['replicates']} ({rep['mode']}"
-    if rep.get("noise_sd_deg") is not None:
-        line += (f"; pilot noise sd {rep['noise_sd_deg']:.2f} deg over {rep['pilot_runs']} centre runs, power "
-                 f"{rep['power']:.2f} for a {rep['smallest_effect_deg']:g} deg effect at p < {rep['alpha']:g}")
-    line += f"; {rep['simulations']} simulations)"
-    return line + (f"; {rep['note']}" if rep.get("note") else "")
+    from strawcal.stages.replicates import replication_text
+
+    line = replication_text(rep)
+    return line + (f"; {rep['note']}" if line and rep.get("note") else "")
 
 
 def log(message: str) -> None:

@@ -34,6 +34,7 @@ from .stages.artifacts import (
     SurrogateSummary,
     VerifySummary,
 )
+from .stages.replicates import replication_text
 from .store import atomic_write_text
 from .verdict import Verdict, intervals_text
 
@@ -150,16 +151,11 @@ def _density_line(config: Config, runs: list[dict[str, Any]]) -> str:
 
 
 def _replication(sec: Section, rep: dict[str, Any]) -> None:
-    if not rep or (rep.get("replicates", 1) == 1 and rep.get("mode") != "auto"):
+    text = replication_text(rep)
+    if not text:
         return
-    text = f"Replicates: {rep['replicates']} blocks of shared seeds ({rep['mode']}"
-    if rep.get("noise_sd_deg") is not None:
-        text += (f": a pilot of {rep['pilot_runs']} centre runs gave a noise sd of {rep['noise_sd_deg']:.2f} "
-                 f"deg, and {rep['replicates']} replicates detect a {rep['smallest_effect_deg']:g} deg effect "
-                 f"with power {rep['power']:.2f} at p < {rep['alpha']:g}")
-    text += f"); {rep['simulations']} simulations."
-    sec.p(text + (" Blocks are a term of the model." if rep.get("blocks_in_anova") or rep.get("blocks_in_fit")
-                  else ""))
+    sec.p(text[0].upper() + text[1:] + ", in blocks of shared seeds."
+          + (" Blocks are a term of the model." if rep.get("blocks_in_anova") or rep.get("blocks_in_fit") else ""))
     if rep.get("note"):
         sec.warning(rep["note"])
 

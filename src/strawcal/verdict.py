@@ -55,6 +55,18 @@ class Target:
         return [self.angle_deg - half, self.angle_deg + half]
 
 
+def resolve_target(default: float, given: float | None) -> float:
+    """``given`` (a --target) or the config's ``default``; an error unless it is a finite angle.
+
+    >>> resolve_target(42.3, None), resolve_target(42.3, 40)
+    (42.3, 40.0)
+    """
+    t = default if given is None else given
+    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t):
+        raise AnalysisError(f"--target {t!r} must be a finite angle in degrees, e.g. 42.3")
+    return float(t)
+
+
 def target_from_angles(angles: Sequence[float]) -> dict:
     """The target from repetitions of the physical test: mean, sd, n and the 95 % CI.
 

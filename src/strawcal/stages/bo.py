@@ -49,7 +49,13 @@ from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
-from ..verdict import Target, equivalence_verdict, resolvable_deg, seeds_for_equivalence
+from ..verdict import (
+    Target,
+    equivalence_verdict,
+    resolvable_deg,
+    resolve_target,
+    seeds_for_equivalence,
+)
 from .artifacts import BOSummary, Optimum, PBSummary
 from .common import atomic_stage, failed_dir, savefig, write_csv
 
@@ -336,8 +342,7 @@ def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, ou
         space = screened_space(config, pb)
         factors = factors or pb.significant or None
     factors = factors or config.campaign.bo_factors.split(",")
-    if target is not None and not math.isfinite(target):
-        raise AnalysisError(f"--target {target!r} must be a finite angle in degrees, e.g. 42.3")
+    target = resolve_target(config.campaign.target_angle_deg, target)
     if tolerance_percent is not None and not (math.isfinite(tolerance_percent) and tolerance_percent > 0):
         raise AnalysisError(f"--tolerance-percent {tolerance_percent!r} must be a positive number, e.g. 1")
     return run_bo(config, out or d / "bo", evaluator, factors=factors, space=space, target=target,

@@ -21,6 +21,7 @@ from ..design.doe import central_composite, rotatable_alpha
 from ..errors import AnalysisError
 from ..responses import read_responses
 from ..space import ParameterSpace
+from ..verdict import resolve_target
 from .artifacts import CCDSummary, Optimum, SteepestSummary
 from .common import atomic_stage, predicted_vs_actual, savefig, write_csv
 from .replicates import ReplicationPlan, parse_replicates, plan_replicates
@@ -111,9 +112,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     column is used the same way.
     """
     out_dir = Path(out_dir)
-    target = config.campaign.target_angle_deg if target is None else target
-    if isinstance(target, bool) or not isinstance(target, int | float) or not math.isfinite(target):
-        raise AnalysisError(f"--target {target!r} must be a finite angle in degrees, e.g. 42.3")
+    target = resolve_target(config.campaign.target_angle_deg, target)
     if region not in REGIONS:
         raise AnalysisError(f"--region {region!r} unknown; use one of {', '.join(REGIONS)}")
     ccd_region: dict[str, dict[str, float]] | None = None

@@ -38,7 +38,7 @@ from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
-from ..verdict import equivalence_verdict
+from ..verdict import equivalence_verdict, resolve_target
 from .artifacts import MFBOSummary, Optimum
 from .bo import reference_point
 from .common import atomic_stage, write_csv
@@ -136,7 +136,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
         raise AnalysisError(f"costs {costs} must give each fidelity ({', '.join(names)}) a positive cost")
     if not ci_half_width_deg > 0:
         raise AnalysisError(f"--ci-half-width {ci_half_width_deg!r} must be positive, e.g. 2")
-    target = config.campaign.target_angle_deg if target is None else float(target)
+    target = resolve_target(config.campaign.target_angle_deg, target)
     tol = target * tolerance_percent / 100.0
     seed = config.campaign.seed if seed is None else int(seed)
     space = (space or config.space).subset(factors)

@@ -34,6 +34,7 @@ from ..surrogate.compare import (
 )
 from ..surrogate.gp import gp_predictor
 from ..surrogate.pso import PSOSettings, pso_minimize
+from ..verdict import resolve_target
 from .artifacts import Optimum, SurrogateSummary
 from .common import atomic_stage, predicted_vs_actual, savefig, write_csv
 
@@ -101,9 +102,7 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
                settings: BPSettings = BPSettings(), kfold: int = 5) -> SurrogateSummary:
     started = time.perf_counter()
     out_dir = Path(out_dir)
-    target = config.campaign.target_angle_deg if target is None else float(target)
-    if not np.isfinite(target):
-        raise AnalysisError(f"--target {target!r} must be a finite angle in degrees, e.g. 42.3")
+    target = resolve_target(config.campaign.target_angle_deg, target)
     seed = config.campaign.seed if seed is None else seed
     x, y, kinds, codes, dropped, source = load_ccd_data(config, responses=responses, coded=coded,
                                                         ccd_dir=ccd_dir, factors=factors)

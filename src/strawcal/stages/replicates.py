@@ -130,3 +130,18 @@ def plan_replicates(spec: int | str, config: Config, space: ParameterSpace, mode
             f"even campaign.max_replicates = {most} replicates give power {pw:.2f} only; raise it, "
             "use a larger smallest effect, or a fidelity with less noise")
     return ReplicationPlan(n, "auto", sigma, len(res), tuple(angles), delta, pw, alpha, n * n_rows + k, note)
+
+
+def replication_text(rep: dict[str, Any]) -> str:
+    """One line on how a design was replicated ("" when it was not), for the CLI and the report.
+
+    >>> replication_text({"replicates": 2, "mode": "fixed", "simulations": 24})
+    'replicates: 2 (fixed; 24 simulations)'
+    """
+    if not rep or (rep.get("replicates", 1) == 1 and rep.get("mode") != "auto"):
+        return ""
+    line = f"replicates: {rep['replicates']} ({rep['mode']}"
+    if rep.get("noise_sd_deg") is not None:
+        line += (f"; pilot noise sd {rep['noise_sd_deg']:.2f} deg over {rep['pilot_runs']} centre runs, power "
+                 f"{rep['power']:.2f} for a {rep['smallest_effect_deg']:g} deg effect at p < {rep['alpha']:g}")
+    return line + f"; {rep['simulations']} simulations)"
