@@ -74,8 +74,11 @@ def test_copy_deck_takes_the_deck_and_its_inputs_only(config, tmp_path):
     run.mkdir()
     write_deck(run, config, RunSpec({}, 3, "tiny"), "x")
     (run / "final.dump").write_text("output\n")
-    copied = sorted(p.name for p in copy_deck(run, tmp_path / "hand").iterdir())
+    (run / "post" / "particles_final.vtp").write_text("output\n")
+    hand = copy_deck(run, tmp_path / "hand")
+    copied = sorted(p.name for p in hand.iterdir())
     assert copied == sorted(p.name for p in run.iterdir() if p.name != "final.dump")
+    assert not any((hand / "post").iterdir())  # the output folders the deck writes into, empty
     assert "in.repose" in copied and "tube.stl" in copied
     assert any(n.startswith("straw_") and n.endswith(".multisphere") for n in copied)
 

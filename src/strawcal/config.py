@@ -199,6 +199,23 @@ class Fidelity:
     # a run that starts from a shared packing first re-settles it this long under its own
     # contact parameters (the packing was settled under the defaults)
     resettle_s: float = field(default=0.05, metadata=_num(0.0, 5.0, unit="s"))
+    # What a run leaves to look at (strawcal.media); none of it changes a run's id. vtk:
+    # ParaView files through LIGGGHTS' own dumps: "states" = the filled and the final pile
+    # with the cylinder, "series" = also a frame every frame_interval_s through lift and rest,
+    # all in one post/repose.pvd. movie: a collapse movie (collapse.webp, collapse.mp4) from
+    # side views of frames every frame_interval_s (the frames are removed once it is made).
+    # Measured at quick (benchmarks/media_cost.py): states +0.45 MB a run, series +5 MB,
+    # the movie +0.2 MB and 0.25 s; no LIGGGHTS wall time beyond the seed-to-seed spread.
+    vtk: str = field(default="states", metadata=_choice("off", "states", "series"))
+    movie: bool = field(default=True, metadata=_bool())
+    frame_interval_s: float = field(default=0.02, metadata=_num(0.001, 1.0, unit="s"))
+
+    # the fields that say what a run leaves to look at, not what it simulates
+    OUTPUT_FIELDS = ("vtk", "movie", "frame_interval_s")
+
+    def physics(self) -> dict[str, Any]:
+        """The fields that shape a run's result (what its id hashes)."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in self.OUTPUT_FIELDS}
 
     @property
     def effective_cohesion_scale(self) -> float:

@@ -30,6 +30,10 @@ TEMPLATE_NAME = "repose.in.j2"
 DECK_NAME = "in.repose"
 RESTART_NAME = "packing.restart"
 PHASES = ("full", "pack", "lift")
+OUTPUT_FOLDERS = ("post", "frames")  # ParaView files and movie frames (strawcal.media)
+# the per-sphere quantities of the ParaView files (id_multisphere: the straw a sphere belongs to)
+VTK_FIELDS = {"straw": ("id", "id_multisphere", "type", "x", "y", "z", "vx", "vy", "vz", "radius", "mass"),
+              "spheres": ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius", "mass")}
 _SAFE_WORD = re.compile(r"^[A-Za-z0-9_.\-]{1,80}$")
 
 
@@ -229,8 +233,12 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
         "rest_min_steps": max(1, round(fid.rest_min_s / dt)),
         "rest_checks": max(1, round((fid.rest_max_s - fid.rest_min_s) / (check_steps * dt))),
         "rest_vrms": fid.rest_vrms_m_s,
+        "vtk": fid.vtk,
+        "movie": "yes" if fid.movie else "no",
+        "frame_steps": max(1, round(fid.frame_interval_s / dt)),
     }
     _check_context(ctx)
+    ctx["vtk_fields"] = " ".join(VTK_FIELDS[config.particles.model])  # constant keywords
     return ctx, templates
 
 
@@ -267,7 +275,7 @@ def run_id_for(config: Config, spec: RunSpec, liggghts_version: str) -> str:
         "seed": spec.seed,
         "phase": spec.phase,
         "packing_id": spec.packing_id,
-        "fidelity": asdict(config.fidelity(spec.fidelity)),
+        "fidelity": config.fidelity(spec.fidelity).physics(),
         "straw": asdict(config.straw), "steel": asdict(config.steel),
         "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
         "particles": asdict(config.particles),
@@ -286,6 +294,10 @@ def write_deck(run_dir: Path, config: Config, spec: RunSpec, run_id: str) -> dic
     from .particles import write_inputs  # local import keeps the module graph flat
     write_inputs(run_dir, templates if config.particles.model == "straw" else [],
                  tube_stl(ctx["cylinder_radius"], ctx["cylinder_height"], 0.0005))
+    if ctx["vtk"] != "off" and spec.phase != "pack":
+        (run_dir / "post").mkdir(exist_ok=True)
+    if ctx["movie"] == "yes" and spec.phase != "pack":
+        (run_dir / "frames").mkdir(exist_ok=True)
     (run_dir / DECK_NAME).write_text(deck)
     return ctx
 
@@ -298,4 +310,7 @@ def copy_deck(run_dir: Path, dest: Path) -> Path:
               run_dir / RESTART_NAME]:
         if f.exists():
             shutil.copy(f, dest / f.name)
+    for folder in OUTPUT_FOLDERS:  # the deck writes into them; LIGGGHTS does not make folders
+        if (run_dir / folder).is_dir():
+            (dest / folder).mkdir()
     return dest

@@ -63,7 +63,7 @@ class DensityMatch:
 
 def _key(config: Config, fidelity: str, version: str) -> str:
     straw = {k: v for k, v in asdict(config.straw).items() if k != "density_kg_m3"}
-    fid = {k: v for k, v in asdict(config.fidelity(fidelity)).items() if k not in AFTER_FILL}
+    fid = {k: v for k, v in config.fidelity(fidelity).physics().items() if k not in AFTER_FILL}
     payload = {"straw": straw, "fidelity": fid,
                "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
                "particles": asdict(config.particles), "defaults": config.space.defaults(),

@@ -20,14 +20,21 @@ from .profile import draw_overlay, extract_profile, write_png
 
 
 def silhouette(snapshot: Snapshot, azimuth_deg: float, mm_per_px: float,
-               margin_px: int = 20) -> np.ndarray:
-    """Gray image (uint8) of the pile seen along azimuth ``azimuth_deg``: pile 40, background 220."""
+               margin_px: int = 20, frame_m: tuple[float, float] | None = None) -> np.ndarray:
+    """Gray image (uint8) of the pile seen along azimuth ``azimuth_deg``: pile 40, background 220.
+
+    The image spans the pile, or ``frame_m`` = (half width, height) in metres when given (the
+    frames of a movie); the plate is ``margin_px`` rows above the bottom, the axis centred.
+    """
     x, y, z, r = (np.asarray(snapshot[k], float) for k in ("x", "y", "z", "radius"))
     a = math.radians(azimuth_deg)
     u = x * math.cos(a) + y * math.sin(a)
     scale = 1e3 / mm_per_px  # px per m
-    half = float(np.max(np.abs(u) + r)) if len(u) else 0.01
-    top = float(np.max(z + r)) if len(z) else 0.01
+    if frame_m is not None:
+        half, top = frame_m
+    else:
+        half = float(np.max(np.abs(u) + r)) if len(u) else 0.01
+        top = float(np.max(z + r)) if len(z) else 0.01
     width = int(math.ceil(2 * half * scale)) + 2 * margin_px
     height = int(math.ceil(top * scale)) + 2 * margin_px
     img = np.full((height, width), 220, np.uint8)

@@ -61,6 +61,8 @@ class RunResult:
     density_mode: str = "particle"
     packing_id: str | None = None
     bulk: dict[str, Any] = field(default_factory=dict)
+    # what the run leaves to look at (strawcal.media): ParaView collection, movie, their cost
+    media: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return json_safe(asdict(self))
@@ -81,6 +83,8 @@ RUN_README = """# strawcal run {run_id}
 | `filled.dump`, `final.dump` | positions after filling and of the final pile (`id type x y z radius`) |
 | `packing.restart` | only when the run starts from a shared packing: that packing's restart file |
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
+| `post/repose.pvd` | open in ParaView: the spheres (part 0) and the cylinder (part 1) as one time series; the `.vtp`/`.vtm` files it lists are LIGGGHTS' `dump custom/vtk` and `dump mesh/vtm` (fidelity option `vtk`) |
+| `collapse.webp`, `collapse.mp4` | the collapse movie, side view with the cylinder, from `frames/frame_*.dump` (fidelity option `movie`) |
 | `result.json` | status, reason, parameters, seed, fidelity, angles, costs |
 
 Parameters (natural units): {params}
@@ -195,6 +199,9 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
                 _measure(result, out, ctx, fid, render_views, config.campaign.angle_method)
         except StrawcalError as exc:
             result.status, result.reason = "failed", f"measurement failed: {exc}"
+    if "done" in outcome.phases and spec.phase != "pack":
+        from .media import run_media
+        result.media = run_media(out, ctx, outcome.phases)
     if result.status != "ok" and not result.reason:
         result.reason = "unknown"
     if result.status in ("failed", "unstable", "timeout"):
