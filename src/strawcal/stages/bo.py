@@ -57,7 +57,7 @@ from ..verdict import (
     seeds_for_equivalence,
 )
 from .artifacts import BOSummary, Optimum, PBSummary
-from .common import atomic_stage, failed_dir, savefig, write_csv
+from .common import atomic_stage, failed_dir, savefig, write_contact_sheet, write_csv
 
 
 def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1,
@@ -125,7 +125,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                             **{c: float(v) for c, v in zip(space.codes, space.to_natural(xc[None, :])[0],
                                                            strict=True)},
                             "seed": r["seed"], "status": r["status"],
-                            "angle": r["angle_deg"] if ok else math.nan, "reason": r.get("reason", "")})
+                            "angle": r["angle_deg"] if ok else math.nan, "reason": r.get("reason", ""),
+                            "run_dir": r.get("run_dir", "")})
         out_dir.mkdir(parents=True, exist_ok=True)
         write_csv(out_dir / "history.csv", pd.DataFrame(history))  # kept up to date as it goes
         return res
@@ -284,6 +285,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                         predicted_angle_deg=verified["predicted_angle_deg"],
                         rule=ident.get("rule", ""), details={"profiles": profs}) if verified else None,
         parameter_intervals=intervals)
+    write_contact_sheet(out_dir, history, "BO: the final piles")
     summary.write(out_dir)
     return summary
 

@@ -23,7 +23,7 @@ from ..responses import read_responses
 from ..space import ParameterSpace
 from ..verdict import resolve_target
 from .artifacts import CCDSummary, Optimum, SteepestSummary
-from .common import atomic_stage, predicted_vs_actual, savefig, write_csv
+from .common import atomic_stage, predicted_vs_actual, savefig, write_contact_sheet, write_csv
 from .replicates import ReplicationPlan, parse_replicates, plan_replicates
 from .tables import design_frame, simulate_design, usable
 
@@ -174,6 +174,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
         dropped_extra = []
     write_csv(out_dir / "design.csv", design)
     write_csv(out_dir / "results.csv", table)
+    write_contact_sheet(out_dir, table.to_dict("records"), "CCD: the final piles")
     k = len(space)
     n_terms = 1 + 2 * k + k * (k - 1) // 2
     good, dropped = usable(table, n_terms + 1, "CCD")

@@ -35,6 +35,22 @@ def failed_dir(out_dir: Path) -> Path:
     return out_dir
 
 
+def write_contact_sheet(out_dir: Path, rows: list[dict[str, Any]], title: str) -> Path | None:
+    """``contact_sheet.png``: every final pile of a stage with its angle (``strawcal.media``);
+    ``rows`` are results-table rows (``run_dir``, ``angle``, ``status`` and a label column)."""
+    from ..media import CONTACT_SHEET, contact_sheet
+
+    def label(i: int, row: dict[str, Any]) -> str:
+        for key, text in (("run", "run"), ("simulation", "sim"), ("seed", "seed")):
+            if key in row and row[key] == row[key]:
+                tail = f" b{int(row['block'])}" if "block" in row and row["block"] == row["block"] else ""
+                return f"{text} {int(row[key])}{tail}"
+        return f"#{i + 1}"
+    entries = [{"label": label(i, r), "run_dir": r.get("run_dir") or "", "angle": r.get("angle"),
+                "status": r.get("status", "")} for i, r in enumerate(rows)]
+    return contact_sheet(entries, Path(out_dir) / CONTACT_SHEET, title)
+
+
 def write_csv(path: Path, df: pd.DataFrame) -> None:
     atomic_write_text(path, df.to_csv(index=False, float_format="%.10g"))
 

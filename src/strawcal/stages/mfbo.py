@@ -41,7 +41,7 @@ from ..surrogate.gp import fit_gp, latent_predict, noise_sd
 from ..verdict import equivalence_verdict, resolve_target
 from .artifacts import MFBOSummary, Optimum
 from .bo import reference_point
-from .common import atomic_stage, write_csv
+from .common import atomic_stage, write_contact_sheet, write_csv
 
 # seconds per run on the 2-core build machine (README fidelity table): the default costs
 MEASURED_RUN_S = {"tiny": 4.8, "quick": 15.6, "standard": 600.0}
@@ -162,7 +162,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                             **{f"{c}_coded": float(v) for c, v in zip(space.codes, xc, strict=True)},
                             **{c: float(v) for c, v in zip(space.codes, xn, strict=True)},
                             "status": r["status"], "angle": r["angle_deg"] if ok else math.nan,
-                            "reason": r.get("reason", "")})
+                            "reason": r.get("reason", ""), "run_dir": r.get("run_dir", "")})
             spent[0] += costs[fidelity]
         write_csv(out_dir / "history.csv", pd.DataFrame(history))
         return res
@@ -276,5 +276,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                         parameters=verification["parameters"],
                         predicted_angle_deg=verification["predicted_angle_deg"],
                         details={"profiles": profs}) if verification else None)
+    write_contact_sheet(out_dir, [h for h in history if h["fidelity"] == high],
+                        f"MFBO: the final piles at {high}")
     summary.write(out_dir)
     return summary

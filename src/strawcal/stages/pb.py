@@ -17,7 +17,7 @@ from ..errors import AnalysisError, ConfigError
 from ..responses import read_responses
 from ..space import ParameterSpace
 from .artifacts import PBSummary, RunStatus
-from .common import atomic_stage, pareto_chart, write_csv
+from .common import atomic_stage, pareto_chart, write_contact_sheet, write_csv
 from .replicates import ReplicationPlan, parse_replicates, plan_replicates
 from .tables import design_frame, replay_table, simulate_design, usable
 
@@ -125,6 +125,7 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
             write_csv(out_dir / f"results_round{round_ + 1}.csv", table)
     write_csv(out_dir / "design.csv", design)
     write_csv(out_dir / "results.csv", table)
+    write_contact_sheet(out_dir, table.to_dict("records"), "Plackett-Burman: the final piles")
     good, dropped = usable(table, len(space) + 2, "Plackett-Burman")
     coded_cols = good[[f"{c}_coded" for c in space.codes]].copy()
     coded_cols.columns = space.codes

@@ -13,7 +13,7 @@ from ..design.doe import steepest_ascent_path
 from ..errors import AnalysisError
 from ..responses import read_responses
 from .artifacts import PBSummary, SteepestSummary
-from .common import atomic_stage, line_plot, write_csv
+from .common import atomic_stage, line_plot, write_contact_sheet, write_csv
 from .pb import screened_space
 from .replicates import parse_replicates
 from .tables import design_frame, replay_table, simulate_design
@@ -90,6 +90,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
         dropped_rows = []
     table["relative_error_percent"] = (table["angle"] - target).abs() / target * 100
     write_csv(out_dir / "results.csv", table)
+    write_contact_sheet(out_dir, table.to_dict("records"), "Steepest ascent: the final piles")
     good = table["angle"].notna()
     if not good.any():
         raise AnalysisError("every steepest-ascent run failed; see results.csv for the reasons")

@@ -14,7 +14,7 @@ from ..config import Config
 from ..errors import AnalysisError
 from ..verdict import equivalence_verdict, seeds_for_equivalence
 from .artifacts import RunStatus, VerifyRun, VerifySummary, read_optimum
-from .common import atomic_stage
+from .common import atomic_stage, write_contact_sheet
 
 
 @atomic_stage
@@ -57,5 +57,7 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
         seeds_needed=seeds_for_equivalence(v.sd_angle_deg, v.tolerance_deg, config.target())
         if v.sd_angle_deg else None,
         parameter_intervals=intervals)
+    write_contact_sheet(out_dir, [{"seed": r["seed"], "run_dir": r.get("run_dir", ""), "angle": r.get("angle_deg"),
+                                   "status": r["status"]} for r in results], "Verification: the final piles")
     summary.write(out_dir)
     return summary
