@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 import click
@@ -713,6 +714,41 @@ def report(opts):
     if not d.is_dir():
         raise InputError(f"no campaign at {d}; give --name or --out of an existing campaign folder")
     click.echo(f"report: {write_report(cfg, d)}")
+
+
+@main.command()
+@config_options
+@click.option("--name", default=None, help="Campaign name (default: the config's).")
+@click.option("--out", "campaign_dir", type=click.Path(file_okay=False), default=None,
+              help="Campaign folder (default: runs/<name>).")
+@click.option("--watch", type=click.FloatRange(1, 3600), default=None, metavar="SECONDS",
+              help="Print it again every SECONDS until the campaign stops (Ctrl-C ends it).")
+@click.option("--json", "as_json", is_flag=True, help="Print the status as JSON.")
+@command
+def status(opts):
+    """What a campaign has done, stage by stage: runs finished, failed and running, the
+    latest angles, the ETA of the batch it runs. Works from another terminal while the
+    campaign runs; it never takes the campaign's lock."""
+    from strawcal.status import campaign_status, status_text
+    from strawcal.store import json_safe
+    from strawcal.workspace import campaign_dir
+
+    cfg, _ = load(opts)
+    folder = campaign_dir(cfg, opts["name"], opts["campaign_dir"])
+    watch, as_json = opts["watch"], opts["as_json"]
+    if watch and as_json:
+        raise ConfigError("--watch and --json do not mix: --json prints one status for a program")
+    while True:
+        st = campaign_status(folder)
+        if as_json:
+            click.echo(json.dumps(json_safe(st.to_json()), indent=2))
+            return
+        if watch and sys.stdout.isatty():
+            click.clear()
+        click.echo(status_text(st))
+        if not watch or not st.running:
+            return
+        time.sleep(watch)
 
 
 # ------------------------------------------------------------------- lab and config

@@ -159,6 +159,7 @@ class Evaluator:
         self.retry_failed = retry_failed
         self.progress = progress
         self.render_views = render_views
+        self._latest: list[dict[str, Any]] = []  # the latest finished runs, for the journal
         config.fidelity(fidelity)
         if backend != "liggghts":
             load_backend(backend)
@@ -247,9 +248,21 @@ class Evaluator:
             out[s] = data
         return out
 
-    def _run(self, todo: list[tuple[int, Task]], results: list, prog: Progress) -> None:
+    def _report(self, prog: Progress, data: dict[str, Any] | None) -> None:
+        """Progress to the callback, and to the journal that ``strawcal status`` reads."""
+        from .status import journal_entry, write_journal
+        if data is not None:
+            self._latest.append(journal_entry(data))
+        try:
+            write_journal(self.campaign_dir, prog, self._latest, fidelity=self.fidelity,
+                          jobs=self.jobs or os.cpu_count())
+        except OSError:  # pragma: no cover - a full disk must not stop the campaign
+            pass
         if self.progress:
-            self.progress(prog, None)
+            self.progress(prog, data)
+
+    def _run(self, todo: list[tuple[int, Task]], results: list, prog: Progress) -> None:
+        self._report(prog, None)
         if not todo:
             return
         ex = make_executor(self.executor_kind, self.jobs, self.scheduler, self.config.slurm)
@@ -258,8 +271,7 @@ class Evaluator:
                 results[todo[j][0]] = data
                 prog.done += 1
                 prog.failed += data["status"] not in FINISHED_OK
-                if self.progress:
-                    self.progress(prog, data)
+                self._report(prog, data)
         finally:
             ex.close()
 
