@@ -138,7 +138,7 @@ def test_html_report_is_well_formed_and_says_what_the_markdown_says(config, tmp_
     p = _Html()
     p.feed(html.split("<body>", 1)[1].rsplit("</body>", 1)[0])
     assert p.stack == []
-    assert p.h2 == ["Inputs", "Plackett-Burman screening", "Steepest ascent", "Central composite design",
+    assert p.h2 == ["Result", "Inputs", "Plackett-Burman screening", "Steepest ascent", "Central composite design",
                     "Surrogates: RSM, PSO-BP, Gaussian process", "Verification", "Bayesian optimisation",
                     "Multi-fidelity calibration", "Failed runs"]
     assert all((d / "report" / src).is_file() for src in p.imgs) and len(p.imgs) >= 8

@@ -73,6 +73,11 @@ class Section:
     def figure(self, path: str, caption: str) -> None:
         self.blocks.append({"kind": "figure", "path": path, "caption": caption})
 
+    def links(self, text: str, links: list[tuple[str, str]]) -> None:
+        """A line of relative links (``(label, path)``) after ``text``."""
+        self.blocks.append({"kind": "links", "text": text,
+                            "links": [{"label": a, "path": b} for a, b in links]})
+
 
 def fmt(v: Any) -> str:
     """A table cell: 4 significant digits for floats, blank for missing values.
@@ -320,6 +325,90 @@ def _mfbo(sec: Section, s: MFBOSummary, config: Config) -> None:
               "of the target: " + intervals_text(s.parameter_intervals, _units(config)) + ".")
 
 
+_RANK = {"verified": 0, "consistent": 1, "rejected": 2}
+
+
+@dataclass
+class _Calibration:
+    """One verified (or not) calibration of the campaign, for the report's first section."""
+
+    label: str
+    stage: str
+    equivalence: dict[str, Any]
+    parameters: dict[str, float]
+    intervals: dict[str, dict[str, Any]]
+    run_dirs: list[str]
+
+    @property
+    def rank(self) -> int:
+        return _RANK.get(self.equivalence.get("verdict", ""), 3)
+
+
+def _verification_runs(sdir: Path, iteration: Any) -> list[str]:
+    """The run folders of a BO or MFBO verification (history rows of kind ``verify``)."""
+    return [str(r["run_dir"]) for r in _csv_rows(sdir / "history.csv")
+            if r.get("kind") == "verify" and r.get("iteration") == iteration and isinstance(r.get("run_dir"), str)]
+
+
+def _calibrations(d: Path, found: dict[str, StageSummary]) -> list[_Calibration]:
+    out = []
+    v = found.get("verify")
+    if isinstance(v, VerifySummary) and v.equivalence:
+        out.append(_Calibration(f"classic chain ({Path(v.source).name}, {v.model})", "verify", v.equivalence,
+                                v.parameters, v.parameter_intervals, [r.run_dir for r in v.runs]))
+    for stage, label in (("bo", "Bayesian optimisation"), ("mfbo", "multi-fidelity calibration")):
+        s = found.get(stage)
+        ver = getattr(s, "verification", None)
+        if isinstance(s, BOSummary | MFBOSummary) and ver and ver.get("equivalence"):
+            out.append(_Calibration(label + (f" at {ver['fidelity']}" if ver.get("fidelity") else ""), stage,
+                                    ver["equivalence"], ver["parameters"], s.parameter_intervals,
+                                    _verification_runs(d / stage, ver.get("iteration"))))
+    return sorted(out, key=lambda c: c.rank)
+
+
+def _run_link(d: Path, run_dir: str, name: str) -> str | None:
+    """``../runs/<id>/<name>`` (relative to the report) when that file exists in the campaign."""
+    run_id = Path(run_dir).name
+    return f"../runs/{run_id}/{name}" if run_id and (d / "runs" / run_id / name).is_file() else None
+
+
+def _result(d: Path, config: Config, found: dict[str, StageSummary]) -> Section:
+    """The verdict and the calibrated parameter set first; then where to look at the piles."""
+    sec = Section("Result")
+    cals = _calibrations(d, found)
+    if not cals:
+        sec.p("No verification yet: nothing in this campaign has been judged against the target. "
+              "`strawcal verify` (after `ccd` or `pso-bp`) or `strawcal calibrate` gives a verdict.")
+        return sec
+    for c in cals:
+        sec.key(f"{c.label[0].upper() + c.label[1:]}: {Verdict(**c.equivalence).sentence()}.")
+    best = cals[0]
+    units = _units(config)
+    rows = []
+    for f in config.space.factors:
+        iv = best.intervals.get(f.name, {})
+        calibrated = f.name in best.parameters
+        rows.append({"code": f.code, "parameter": f.name, "unit": units.get(f.name, ""),
+                     "value": best.parameters.get(f.name, f.default),
+                     "range low": iv.get("low"), "range high": iv.get("high"),
+                     "source": ("calibrated" + (" (range to the edge of the search)" if iv.get("clipped") else "")
+                                if calibrated else
+                                "measured (config default)" if f.code in config.measured else "config default")})
+    sec.p(f"Calibrated parameter set of the {best.label}. Its range is the set of values predicted "
+          "within the verification's 95 % CI half-width of the target, the other factors held:")
+    sec.table(rows, ["code", "parameter", "value", "range low", "range high", "unit", "source"])
+    sheet = d / best.stage / "contact_sheet.png"
+    if sheet.is_file():
+        sec.figure(f"../{best.stage}/contact_sheet.png", "the verification's final piles and their angles")
+    movies = [m for r in best.run_dirs if (m := _run_link(d, r, "collapse.webp"))]
+    if movies:
+        sec.figure(movies[0], "collapse movie of the first verification run (side view; the cylinder in blue)")
+    pvds = [(Path(r).name[:8], link) for r in best.run_dirs if (link := _run_link(d, r, "post/repose.pvd"))]
+    if pvds:
+        sec.links("Open in ParaView (File > Open, the spheres and the cylinder as one time series):", pvds)
+    return sec
+
+
 def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
     """Everything the report templates show, from the stage folders present."""
     d = Path(campaign_dir)
@@ -334,12 +423,13 @@ def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
         if line:
             inputs.p(line)
     sections = [inputs]
+    found: dict[str, StageSummary] = {}
     failed_runs: list[dict[str, Any]] = []
     for stage, title, cls in STAGES:
         sdir = d / stage
         if not cls.exists(sdir) and (d / f"{stage}.failed").is_dir():
             sdir = d / f"{stage}.failed"  # the last attempt's runs, whose analysis failed
-        table_name = "history.csv" if stage == "bo" else "results.csv"
+        table_name = "history.csv" if stage in ("bo", "mfbo") else "results.csv"
         rows = _csv_rows(sdir / table_name)
         for r in rows:
             if r.get("status") not in ("ok", "replayed", None):
@@ -356,6 +446,7 @@ def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
         except StrawcalError as exc:
             sec.warning(str(exc))
             continue
+        found[stage] = s
         if isinstance(s, PBSummary):
             _pb(sec, s, sdir)
         elif isinstance(s, SteepestSummary):
@@ -378,6 +469,7 @@ def report_context(config: Config, campaign_dir: Path) -> dict[str, Any]:
     else:
         failed.p("none.")
     sections.append(failed)
+    sections.insert(0, _result(d, config, found))
     t = config.target()
     ci = t.ci95_deg()
     target_text = (f"{t.angle_deg:g} deg (mean of {t.n} physical tests, sd {t.sd_deg:g} deg, 95 % CI "
