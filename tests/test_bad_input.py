@@ -126,6 +126,9 @@ CASES = [
     (["calibrate", "--tolerance-percent", "-1", "--backend", "python:strawcal.standin:paper_response",
       "--name", "{d}/c6"], 5, "must be a positive number"),
     (["report", "--out", "{d}/nocampaign"], 2, "no campaign at"),
+    (["status", "--out", "{d}/nocampaign"], 2, "no campaign folder"),
+    (["status", "--watch", "5", "--json"], 2, "--watch and --json do not mix"),
+    (["status", "--watch", "0"], 2, "Invalid value for '--watch'"),
     (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),
     (["lab", "{d}/fr.csv", "--into", "{d}/part.toml"], 2,
      "the measured values would make an invalid config, so nothing was written"),
@@ -218,12 +221,15 @@ def test_every_accepted_option_is_read(tmp_path, monkeypatch):
          "--quiet", "--jobs", "2", "--fidelity", "quick", "--executor", "local", "--retry-failed",
          "--config", str(cfg), "--set", "campaign.seed=3"],
         ["report", "--name", "sim", "--config", str(cfg)],
+        ["status", "--name", "sim", "--config", str(cfg), "--set", "campaign.seed=2", "--json"],
+        ["status", "--out", "runs/sim", "--watch", "1"],
         ["config", "--config", str(cfg), "--set", "campaign.seed=2"],
     ]
     for argv in runs:
         r = CliRunner().invoke(main, argv)
         assert r.exit_code in (0, 3), (argv, r.output)
         assert "internal: options" not in r.output, (argv, r.output)
+    assert "pb        done" in CliRunner().invoke(main, ["status", "--name", "sim"]).output
     st = json.loads((tmp_path / "st" / "summary.json").read_text())
     # --coded was honoured: the coded path gives Table 8's natural levels back
     steps = pd.DataFrame(st["steps"])
