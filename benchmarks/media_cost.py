@@ -6,6 +6,7 @@ time strawcal spends on the pvd and the movie, and the disk they take (mean +- s
 seeds). The angle must not change with the output mode (same seed, same physics). Usage:
 
     python benchmarks/media_cost.py --fidelity quick --seeds 3 [--modes off,states,series,movie]
+        [--particle-density 118.3]
 """
 
 import argparse
@@ -43,6 +44,9 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--modes", default="off,states,series,movie")
     ap.add_argument("--out", default="runs/bench_media")
+    ap.add_argument("--particle-density", type=float, default=None, metavar="KG_M3",
+                    help="use this particle density (density_mode particle) instead of matching the "
+                         "bulk density by fill-only runs first (e.g. standard's matched 118.3)")
     a = ap.parse_args()
     modes = a.modes.split(",")
     unknown = [m for m in modes if m not in MODES]
@@ -53,6 +57,9 @@ def main():
     rows = {}
     for mode in modes:
         overrides = {f"fidelity.{a.fidelity}.{k}": v for k, v in MODES[mode].items()}
+        if a.particle_density:
+            overrides |= {"material.straw.density_mode": "particle",
+                          "material.straw.density_kg_m3": a.particle_density}
         cfg = load_config(overrides=overrides)
         fid = cfg.fidelity(a.fidelity)
         walls, media, disk, whole, angles = [], [], [], [], []

@@ -152,7 +152,7 @@ def test_status_of_a_running_campaign_and_its_report_in_a_browser(liggghts, chro
     shutil.rmtree(tmp_path / "runs/web")
     problems: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox"])
+        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-dev-shm-usage"])
         page = browser.new_page(viewport={"width": 1200, "height": 900})
         page.on("console", lambda msg: problems.append(f"console {msg.type}: {msg.text}")
                 if msg.type in ("error", "warning") else None)

@@ -294,10 +294,10 @@ def write_deck(run_dir: Path, config: Config, spec: RunSpec, run_id: str) -> dic
     from .particles import write_inputs  # local import keeps the module graph flat
     write_inputs(run_dir, templates if config.particles.model == "straw" else [],
                  tube_stl(ctx["cylinder_radius"], ctx["cylinder_height"], 0.0005))
-    if ctx["vtk"] != "off" and spec.phase != "pack":
-        (run_dir / "post").mkdir(exist_ok=True)
-    if ctx["movie"] == "yes" and spec.phase != "pack":
-        (run_dir / "frames").mkdir(exist_ok=True)
+    wanted = {"post": ctx["vtk"] != "off", "frames": ctx["movie"] == "yes"}
+    for folder in OUTPUT_FOLDERS:  # LIGGGHTS writes into them but does not make them
+        if wanted[folder] and spec.phase != "pack":
+            (run_dir / folder).mkdir(exist_ok=True)
     (run_dir / DECK_NAME).write_text(deck)
     return ctx
 

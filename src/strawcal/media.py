@@ -91,12 +91,13 @@ def write_pvd(run_dir: Path, timestep_s: float, phases: dict[str, dict[str, Any]
 
 
 def _canvas(first, last, cylinder_radius: float, cylinder_height: float) -> tuple[float, float]:
-    """(half width, height) in metres of a movie frame: the pile at its widest, half as high
-    again as the fill (the cylinder leaves the frame at the top)."""
+    """(half width, height) in metres of a movie frame: the pile at its widest (99 % of its
+    spheres: a few straws spilled at the strike-off do not shrink the pile to a dot), half as
+    high again as the fill (the cylinder leaves the frame at the top)."""
     def half(s):
-        return float(np.max(np.hypot(s["x"], s["y"]) + s["radius"])) if len(s) else 0.0
+        return float(np.quantile(np.hypot(s["x"], s["y"]) + s["radius"], 0.99)) if len(s) else 0.0
     top = float(np.max(first["z"] + first["radius"])) if len(first) else cylinder_height
-    return 1.08 * max(half(first), half(last), cylinder_radius), 1.5 * min(top, cylinder_height)
+    return 1.15 * max(half(first), half(last), cylinder_radius), 1.5 * min(top, cylinder_height)
 
 
 def collapse_movie(run_dir: Path, ctx: dict[str, Any], phases: dict[str, dict[str, Any]],

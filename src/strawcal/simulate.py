@@ -84,7 +84,7 @@ RUN_README = """# strawcal run {run_id}
 | `packing.restart` | only when the run starts from a shared packing: that packing's restart file |
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
 | `post/repose.pvd` | open in ParaView: the spheres (part 0) and the cylinder (part 1) as one time series; the `.vtp`/`.vtm` files it lists are LIGGGHTS' `dump custom/vtk` and `dump mesh/vtm` (fidelity option `vtk`) |
-| `collapse.webp`, `collapse.mp4` | the collapse movie, side view with the cylinder, from `frames/frame_*.dump` (fidelity option `movie`) |
+| `collapse.webp`, `collapse.mp4` | the collapse movie, side view with the cylinder (fidelity option `movie`; its frames, dumped into `frames/`, are removed once it is made) |
 | `result.json` | status, reason, parameters, seed, fidelity, angles, costs |
 
 Parameters (natural units): {params}

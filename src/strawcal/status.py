@@ -58,6 +58,8 @@ def journal_entry(result: dict[str, Any]) -> dict[str, Any]:
     return {"run_id": result.get("run_id", ""), "status": result.get("status", ""),
             "angle_deg": result.get("angle_deg"), "seed": result.get("seed"),
             "fidelity": result.get("fidelity"), "wall_time_s": result.get("wall_time_s"),
+            "bulk_density_kg_m3": result.get("bulk_density_kg_m3"), "packing": result.get("phases", {}).get(
+                "lifted") is None and result.get("angle_deg") is None and result.get("status") == "ok",
             "reason": (result.get("reason") or "")[:120], "finished_at": time.time()}
 
 
@@ -224,10 +226,12 @@ def status_text(st: CampaignStatus) -> str:
         out.append(f"{'now' if live else 'last batch'}: {j['label']} at {j.get('fidelity')}: "
                    f"{j['done']}/{j['total']} done ({j['failed']} failed, {j['reused']} reused)"
                    + (f", ETA {_dur(eta_now)}" if live else "")
-                   + (f", {per:.1f} s wall per run with {j.get('jobs') or '?'} at a time" if per else "")
+                   + (f", a run done every {per:.1f} s with {j.get('jobs') or '?'} at a time" if per else "")
                    + f"; updated {_dur(age)} ago")
         for e in reversed(j.get("latest", [])[-5:]):
+            bulk = e.get("bulk_density_kg_m3")
             what = (f"{e['angle_deg']:.2f} deg" if e.get("angle_deg") is not None
+                    else f"shared packing, fill {bulk:.1f} kg/m3" if e.get("packing") and bulk is not None
                     else (e.get("reason") or "")[:70])
             wall = f", {e['wall_time_s']:.0f} s" if e.get("wall_time_s") is not None else ""
             out.append(f"  {e['run_id'][:8]} seed {e.get('seed')} {e['status']}: {what}{wall}")
