@@ -238,8 +238,8 @@ def status_text(st: CampaignStatus) -> str:
     out.append("stages:")
     for s in st.stages:
         runs = ", ".join(f"{v} {k}" for k, v in sorted(s.runs.items()))
-        out.append(f"  {s.name:<9} {s.state or '-':<12}" + (f" runs: {runs}" if runs else "")
-                   + (f"  {s.headline}" if s.headline else ""))
+        out.append((f"  {s.name:<9} {s.state or '-':<12}" + (f" runs: {runs}" if runs else "")
+                    + (f"  {s.headline}" if s.headline else "")).rstrip())
     fin = ", ".join(f"{v} {k}" for k, v in sorted(st.finished.items())) or "none"
     out.append(f"run store: {sum(st.finished.values())} finished ({fin}); {st.packings} shared packings; "
                f"{st.failed_attempts} failed attempts kept")
