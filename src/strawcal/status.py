@@ -178,7 +178,9 @@ def campaign_status(folder: Path) -> CampaignStatus:
     finished: dict[str, int] = {}
     unfinished: list[tuple[str, float]] = []
     now = time.time()
-    for home in (folder / "runs", folder / "packings"):
+    # the run store, the shared packings and the fill-only runs of the density match
+    homes = [folder / "runs", folder / "packings", *sorted((folder / "density").glob("*/"))]
+    for home in homes:
         if not home.is_dir():
             continue
         for run in home.iterdir():
@@ -195,7 +197,7 @@ def campaign_status(folder: Path) -> CampaignStatus:
             else:
                 deck = run / "in.repose"
                 started = deck.stat().st_mtime if deck.is_file() else run.stat().st_mtime
-                unfinished.append((f"{home.name}/{run.name}", now - started))
+                unfinished.append((run.relative_to(folder).as_posix(), now - started))
     packings = sum(1 for p in (folder / "packings").glob("*/" + RESULT_NAME)) if (folder / "packings").is_dir() else 0
     attempts = sum(1 for _ in (folder / "runs" / "failed-attempts").glob("*/*")) \
         if (folder / "runs" / "failed-attempts").is_dir() else 0
