@@ -127,6 +127,8 @@ CASES = [
       "--name", "{d}/c6"], 5, "must be a positive number"),
     (["report", "--out", "{d}/nocampaign"], 2, "no campaign at"),
     (["status", "--out", "{d}/nocampaign"], 2, "no campaign folder"),
+    (["config", "--set", "fidelity.quick.vtk=all"], 2, "choose one of 'off', 'states', 'series'"),
+    (["config", "--set", "fidelity.tiny.frame_interval_s=0"], 2, "it must be >= 0.001 s"),
     (["status", "--watch", "5", "--json"], 2, "--watch and --json do not mix"),
     (["status", "--watch", "0"], 2, "Invalid value for '--watch'"),
     (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),
