@@ -33,6 +33,7 @@ from .stages.artifacts import (
     VerifySummary,
 )
 from .store import RESULT_NAME, atomic_write_json
+from .verdict import Verdict
 
 JOURNAL = "progress.json"
 LATEST = 8  # finished runs the journal keeps
@@ -87,23 +88,16 @@ def lock_holder(campaign_dir: Path) -> int | None:
 
 
 def _headline(s: StageSummary) -> str:
-    def verdict(v: dict[str, Any] | None) -> str:
-        if not v:
-            return "no verification"
-        ci = v.get("ci95_deg")
-        ci_txt = f", 95 % CI {ci[0]:.2f}-{ci[1]:.2f}" if ci else ""
-        mean = v.get("mean_angle_deg")
-        return (f"{str(v.get('verdict', '?')).upper()} {mean:.2f} deg{ci_txt} (n={v.get('n_ok')})"
-                if mean is not None else f"{str(v.get('verdict', '?')).upper()} (n={v.get('n_ok')})")
+    def verdict(equivalence: dict[str, Any] | None) -> str:  # the verdict line the CLI and report print
+        return Verdict(**equivalence).sentence() if equivalence else "no verification"
     lines: dict[type, Callable[[Any], str]] = {
         PBSummary: lambda s: f"significant: {', '.join(s.significant) or 'none'} (R2 {s.r2:.3f})",
         SteepestSummary: lambda s: f"best step {s.best_step}: {s.best_angle_deg:.2f} deg",
         CCDSummary: lambda s: f"R2 {s.r2:.3f}, predicted R2 {s.pred_r2:.3f}",
         SurrogateSummary: lambda s: f"recommended {s.recommended_model}",
-        VerifySummary: lambda s: verdict({"verdict": s.verdict, "mean_angle_deg": s.mean_angle_deg,
-                                          "ci95_deg": s.ci95_deg, "n_ok": s.n_ok}),
-        BOSummary: lambda s: f"{s.simulations_used} simulations; {verdict(s.verification)}",
-        MFBOSummary: lambda s: f"cost {s.cost_used:.0f}; {verdict(s.verification)}",
+        VerifySummary: lambda s: verdict(s.equivalence),
+        BOSummary: lambda s: f"{s.simulations_used} simulations; {verdict((s.verification or {}).get('equivalence'))}",
+        MFBOSummary: lambda s: f"cost {s.cost_used:.0f}; {verdict((s.verification or {}).get('equivalence'))}",
     }
     return lines[type(s)](s)
 
