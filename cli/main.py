@@ -675,7 +675,10 @@ def _calibrate_mfbo(opts):
         ev = c.evaluator
         evs = {f: Evaluator(cfg, c.folder, fidelity=f, jobs=ev.jobs, executor=ev.executor_kind,
                             scheduler=ev.scheduler, backend=ev.backend, retry_failed=ev.retry_failed,
-                            progress=printer(opts["quiet"]), log=log) for f in fids}
+                            progress=printer(opts["quiet"]), log=log,
+                            # every mfbo run has a seed of its own, so a shared packing would be
+                            # filled for one run only: a run that fills its own skips the re-settle
+                            shared_packings=False) for f in fids}
         space = cfg.space
         factors = parse_factors(opts["factors"])
         if PBSummary.exists(c.folder / "pb"):

@@ -1,6 +1,7 @@
 """Integration tests on the real `liggghts` binary at tiny fidelity (never skipped in CI)."""
 
 import json
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -244,3 +245,29 @@ def test_replicated_screening_and_a_verdict_on_real_liggghts(liggghts, tmp_path,
         run["status"] != "ok" for run in s["runs"]) == 3
     assert r.exit_code == (0 if s["verdict"] == "verified" else 3), r.output
     assert any(line.startswith(s["verdict"].upper() + ":") for line in r.output.splitlines())
+
+
+def test_multi_fidelity_calibration_on_real_liggghts(liggghts, tmp_path, monkeypatch):
+    """Issue 14 item 5 at tiny -> quick on the real binary: both fidelities run, every run
+    fills its own packing (mfbo's seeds are never shared), verification is at quick only."""
+    import pandas as pd
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, [
+        "calibrate", "--method", "mfbo", "--fidelities", "tiny,quick", "--costs", "tiny=1,quick=3",
+        "--budget", "26", "--ci-half-width", "40", "--factors", "G", "--name", "mf", "--quiet",
+        "--set", 'material.straw.density_mode="particle"', "--set", "parameters.jkr_surface_energy.high=0.16"])
+    assert r.exit_code in (0, 3), r.output
+    s = json.loads((tmp_path / "runs/mf/mfbo/summary.json").read_text())
+    h = pd.read_csv(tmp_path / "runs/mf/mfbo/history.csv")
+    assert (h.loc[h["kind"] == "initial", "fidelity"].value_counts().to_dict() == {"tiny": 4, "quick": 3})
+    assert s["cost_used"] == h["cost"].sum() <= 26
+    assert set(h.loc[h["kind"] == "verify", "fidelity"]) <= {"quick"}
+    assert not (tmp_path / "runs/mf/packings").exists()
+    for run_dir in map(Path, h["run_dir"]):
+        res = json.loads(((run_dir if run_dir.is_absolute() else tmp_path / run_dir) / "result.json").read_text())
+        # a column left standing by high cohesion is a result too, with its reason
+        assert res["packing_id"] is None and res["status"] in ("ok", "standing"), res.get("reason")
+    assert (tmp_path / "runs/mf/mfbo/contact_sheet.png").is_file()
+    if s["verification"]:  # the budget's reserve forces one once the target set is in the range
+        assert s["verification"]["fidelity"] == "quick" and s["verification"]["n_ok"] >= 2
+        assert (r.exit_code == 0) == s["success"]
