@@ -271,3 +271,22 @@ def test_multi_fidelity_calibration_on_real_liggghts(liggghts, tmp_path, monkeyp
     if s["verification"]:  # the budget's reserve forces one once the target set is in the range
         assert s["verification"]["fidelity"] == "quick" and s["verification"]["n_ok"] >= 2
         assert (r.exit_code == 0) == s["success"]
+
+
+def test_replicates_auto_sizes_a_screening_from_a_real_pilot(liggghts, tmp_path, monkeypatch):
+    """Issue 14 item 2 at tiny on the real binary: `--replicates auto` runs the pilot at the
+    design centre, takes the noise from it and states N, the noise, the power and the cost."""
+    import pandas as pd
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["run-pb", "--fidelity", "tiny", "--replicates", "auto", "--name", "auto",
+                                  "--quiet", "--set", 'material.straw.density_mode="particle"',
+                                  "--set", "parameters.jkr_surface_energy.high=0.11",
+                                  "--set", "campaign.pilot_seeds=3", "--set", "campaign.max_replicates=2"])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((tmp_path / "runs/auto/pb/summary.json").read_text())["replication"]
+    assert rep["mode"] == "auto" and rep["pilot_runs"] == 3 and rep["replicates"] in (1, 2)
+    assert len(rep["pilot_angles_deg"]) >= 2 and rep["noise_sd_deg"] > 0
+    assert rep["simulations"] == 12 * rep["replicates"] + 3
+    assert (rep["power"] >= 0.8) or (rep["replicates"] == 2 and "max_replicates" in rep["note"])
+    assert len(pd.read_csv(tmp_path / "runs/auto/pb/results.csv")) == 12 * rep["replicates"]
+    assert f"replicates: {rep['replicates']} (auto; pilot noise sd {rep['noise_sd_deg']:.2f} deg" in r.output
