@@ -45,6 +45,7 @@ def test_mfbo_calibrates_to_the_known_answer_and_verifies_at_the_high_fidelity_o
     import pandas as pd
     h = pd.read_csv(tmp_path / "c" / "mfbo" / "history.csv")
     assert set(h.loc[h["kind"] == "verify", "fidelity"]) == {"standard"}
+    assert h["seed"].is_unique  # every run a fresh seed, also when a batch spans both fidelities
     assert (h["fidelity"] == "quick").sum() >= 5 and s.per_fidelity["quick"]["cost"] == (h["fidelity"] == "quick").sum()
     iv = s.parameter_intervals["jkr_surface_energy"]
     assert iv["low"] <= p["jkr_surface_energy"] <= iv["high"]

@@ -243,13 +243,19 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                 chosen.append(int(j))
             if len(chosen) == batch:
                 break
+        plan, planned = [], spent[0]
         for j in chosen:
             fid = high if low == high or var_d[j] / costs[high] >= var_l[j] / costs[low] else low
-            if spent[0] + costs[fid] > budget:
-                fid = low if spent[0] + costs[low] <= budget else None
+            if planned + costs[fid] > budget:
+                fid = low if planned + costs[low] <= budget else None
             if fid is None:
                 break
-            simulate(cands[j][None, :], fid, "explore", iteration)
+            plan.append((j, fid, next_seed[0] + len(plan)))
+            planned += costs[fid]
+        next_seed[0] += len(plan)
+        for fid in dict.fromkeys(f for _, f, _ in plan):  # one parallel batch per fidelity
+            group = [(j, sd_) for j, f, sd_ in plan if f == fid]
+            simulate(cands[[j for j, _ in group]], fid, "explore", iteration, [sd_ for _, sd_ in group])
     h = pd.DataFrame(history)
     per = {f: {"simulations": int((h["fidelity"] == f).sum()), "cost": float(h.loc[h["fidelity"] == f, "cost"].sum())}
            for f in names}
