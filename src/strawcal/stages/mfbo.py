@@ -18,7 +18,8 @@ Loop, with the budget in cost units (one run costs its fidelity's cost):
    consistent (``strawcal.verdict``) at that width ends the search; the runs join the data;
 3. otherwise a batch: the straddle points 1.96 sd - |mu - target| of the high-fidelity
    posterior (spread apart), each at the fidelity whose share of the predictive variance
-   per unit cost is larger: rho^2 var_low / cost_low against var_delta / cost_high.
+   per unit cost is larger: rho^2 var_low / cost_low against var_delta / cost_high. Once the
+   budget left cannot pay for a verification (two high-fidelity runs), the search stops.
 """
 
 from __future__ import annotations
@@ -233,6 +234,8 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             if v.verdict in ("verified", "consistent") and width <= ci_half_width_deg:
                 break
             continue
+        if left < 2 * costs[high]:
+            break  # no verification could follow: an exploration would only spend the rest
         # exploration: straddle points of the high-fidelity posterior, each at its fidelity
         cands = qmc.scale(qmc.Sobol(k, scramble=True, seed=seed + 7 * iteration).random(512), -1, 1)
         mu, sd, var_l, var_d = predict(cands)
