@@ -73,12 +73,12 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # verification at standard with a 95 % CI half-width of at most 2 deg (MF_ARGS: --budget,
 # --costs, --ci-half-width, --factors); exits 3 when the goal is not reached (the summary is
 # kept). One angle identifies one parameter: G, the one the paper could not measure, with C
-# and E at their measured values (section 2.2.4), the member of the C,E,G target surface the
-# 3-factor search would pick anyway. In 3 factors the first make standard spent 125 quick
-# runs without reaching a verification. At standard's seed-to-seed sd (3.2 deg, n = 4) a
-# half-width of 2 deg takes about 13 verification runs (494 cost units at 38 a run); 700
-# leaves room for the initial design and the exploration. A resumed campaign must be given
-# the same MF_ARGS (the budget shapes the choices near the end).
+# and E at their measured values (section 2.2.4): the member of the C,E,G target set that a
+# 3-factor search picks where G alone reaches the target. On 3 factors the first make
+# standard spent 125 quick runs without reaching a verification. At standard's seed sd at the
+# defaults (3.2 deg, n = 4) a half-width of 2 deg takes about 13 verification runs (494 cost
+# units at 38 a run); at G = 0.17 the sd was larger (README), and 700 buys at most 14. A
+# resumed campaign must be given the same MF_ARGS (the budget shapes the choices near the end).
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
