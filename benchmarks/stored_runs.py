@@ -1,0 +1,57 @@
+"""What a campaign's run store holds, point by point, while or after it runs.
+
+Groups the finished runs under ``runs/<campaign>/runs/`` by fidelity and parameter point and
+prints per group the runs by status, the angle's mean +- sd over the seeds with its 95 % CI,
+the equivalence verdict against the config's target (``strawcal.verdict``) and the LIGGGHTS
+wall time per run. Reads result.json files only, so it can watch a running campaign, for
+example a verification at standard that has not ended yet. Usage:
+
+    python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
+        [--min-runs 2]
+"""
+
+import argparse
+import json
+import statistics
+from collections import defaultdict
+from pathlib import Path
+
+from strawcal.config import load_config
+from strawcal.verdict import equivalence_verdict
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("campaign", type=Path)
+    ap.add_argument("--config", default=None, help="the campaign's config (default: the embedded one)")
+    ap.add_argument("--fidelity", default=None, help="only this fidelity")
+    ap.add_argument("--min-runs", type=int, default=1, help="only points with at least this many runs")
+    a = ap.parse_args()
+    cfg = load_config(a.config)
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for f in sorted((a.campaign / "runs").glob("*/result.json")):
+        r = json.loads(f.read_text())
+        if a.fidelity and r["fidelity"] != a.fidelity:
+            continue
+        groups[(r["fidelity"], tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items())))].append(r)
+    defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
+    tol = cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
+    for (fid, point), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
+        if len(runs) < a.min_runs:
+            continue
+        changed = ", ".join(f"{k}={v:g}" for k, v in point if defaults.get(k) != v) or "the defaults"
+        angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
+        walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
+        status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
+        wall = f"; wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
+        print(f"{fid} at {changed}: {len(runs)} runs ({status}){wall}")
+        if len(angles) >= 2:
+            print("  " + equivalence_verdict(angles, cfg.target(), tol).sentence())
+        elif angles:
+            print(f"  {angles[0]:.2f} deg (n = 1)")
+        if len(angles) > 1:
+            print(f"  angles: {', '.join(f'{x:.2f}' for x in angles)}; sd {statistics.stdev(angles):.2f} deg")
+
+
+if __name__ == "__main__":
+    main()
