@@ -257,8 +257,8 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             planned += costs[fid]
         next_seed[0] += len(plan)
         for fid in dict.fromkeys(f for _, f, _ in plan):  # one parallel batch per fidelity
-            group = [(j, sd_) for j, f, sd_ in plan if f == fid]
-            simulate(cands[[j for j, _ in group]], fid, "explore", iteration, [sd_ for _, sd_ in group])
+            group = [(j, run_seed) for j, f, run_seed in plan if f == fid]
+            simulate(cands[[j for j, _ in group]], fid, "explore", iteration, [s for _, s in group])
     h = pd.DataFrame(history)
     per = {f: {"simulations": int((h["fidelity"] == f).sum()), "cost": float(h.loc[h["fidelity"] == f, "cost"].sum())}
            for f in names}
