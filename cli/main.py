@@ -527,7 +527,7 @@ def verify(opts):
     Exits 0 when verified (the 90 % CI of mean - target inside +-tolerance), 3 otherwise
     (consistent or rejected; the summary is written either way)."""
     from strawcal.stages.verify import run_verify
-    from strawcal.verdict import Verdict, intervals_text
+    from strawcal.verdict import Verdict
 
     cfg, ctx, out = open_campaign(opts, "verify")
     with ctx as c:
@@ -537,9 +537,7 @@ def verify(opts):
     click.echo(Verdict(**v.equivalence).sentence()
                + (f"; about {v.seeds_needed} seeds would verify it at this scatter (power 0.8)"
                   if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")
-    if v.parameter_intervals:
-        click.echo("calibrated: " + intervals_text(v.parameter_intervals,
-                                                   {f.name: f.unit for f in cfg.space.factors}))
+    _echo_intervals(v.verdict, v.parameter_intervals, cfg)
     if v.verdict != "verified":
         sys.exit(3)
 
@@ -637,15 +635,24 @@ def calibrate(opts):
         sys.exit(3)
 
 
+def _echo_intervals(verdict: str, intervals: dict, cfg) -> None:
+    """The calibrated values with their intervals; a rejected verification's are a candidate only."""
+    from strawcal.verdict import intervals_text
+    if not intervals:
+        return
+    label = "calibrated" if verdict in ("verified", "consistent") else f"candidate, not calibrated ({verdict})"
+    click.echo(f"{label}: " + intervals_text(intervals, {f.name: f.unit for f in cfg.space.factors}))
+
+
 def _calibrate_mfbo(opts):
     from strawcal_cli.progress import printer
 
     from strawcal.campaign import Evaluator
-    from strawcal.stages.artifacts import PBSummary
+    from strawcal.stages.artifacts import PBSummary, out_of_range_sentence
     from strawcal.stages.mfbo import default_costs, run_mfbo
     from strawcal.stages.pb import screened_space
     from strawcal.stages.tables import parse_factors
-    from strawcal.verdict import Verdict, intervals_text
+    from strawcal.verdict import Verdict
 
     if not opts["fidelities"]:
         raise ConfigError("--method mfbo needs --fidelities LOW,HIGH, e.g. quick,standard")
@@ -693,7 +700,9 @@ def _calibrate_mfbo(opts):
     v = s.verification
     if v:
         click.echo(Verdict(**v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} deg)")
-        click.echo("calibrated: " + intervals_text(s.parameter_intervals, {f.name: f.unit for f in cfg.space.factors}))
+        _echo_intervals(v["verdict"], s.parameter_intervals, cfg)
+    if s.out_of_range:
+        click.echo("Stopped: " + out_of_range_sentence(s.out_of_range, s.target_angle_deg, s.fidelities[-1]))
     click.echo(f"{'goal reached' if s.success else 'goal NOT reached'}: cost {s.cost_used:g} of {s.budget:g} ("
                + ", ".join(f"{f}: {d['simulations']} runs" for f, d in s.per_fidelity.items())
                + f"; rho {s.rho:.2f}). Outputs in {out}/")

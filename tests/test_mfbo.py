@@ -8,7 +8,9 @@ from click.testing import CliRunner
 from strawcal_cli.main import main
 
 from strawcal.campaign import Evaluator
-from strawcal.stages.mfbo import CoKriging, run_mfbo
+from strawcal.config import load_config
+from strawcal.stages.artifacts import out_of_range_sentence
+from strawcal.stages.mfbo import EDGE_RADIUS, CoKriging, run_mfbo
 
 MF = "python:tests.backends:two_fidelity"
 
@@ -51,6 +53,29 @@ def test_mfbo_calibrates_to_the_known_answer_and_verifies_at_the_high_fidelity_o
     assert iv["low"] <= p["jkr_surface_energy"] <= iv["high"]
 
 
+def test_mfbo_stops_and_names_the_bound_when_the_target_lies_outside_the_range(tmp_path):
+    # with G <= 0.03 the stand-in's standard angle is at most 30 + 200 * 0.02 + 20 * 0.075 = 35.5 deg
+    cfg = load_config(overrides={"parameters.jkr_surface_energy.high": 0.03,
+                                 "parameters.jkr_surface_energy.default": 0.02})
+    evs = {f: Evaluator(cfg, tmp_path / "c", fidelity=f, backend=MF, jobs=2) for f in ("quick", "standard")}
+    s = run_mfbo(cfg, tmp_path / "c" / "mfbo", evs, factors=["G"], costs={"quick": 1.0, "standard": 20.0},
+                 budget=2000, ci_half_width_deg=2.0)
+    o = s.out_of_range
+    assert not s.success and o is not None and o["side"] == "above"
+    assert o["bounds_to_widen"] == ["parameters.jkr_surface_energy.high"]
+    assert o["parameters"]["jkr_surface_energy"] == pytest.approx(0.03, abs=0.006)  # the band's closest point
+    assert o["bound95_deg"] < 42.3 - 0.423 and o["n_measured"] >= 2
+    assert o["measured_mean_deg"] == pytest.approx(35.5, abs=5.0)
+    import pandas as pd
+    h = pd.read_csv(tmp_path / "c" / "mfbo" / "history.csv")
+    edge = h[h["kind"] == "edge"]
+    assert len(edge) >= 2 and set(edge["fidelity"]) == {"standard"}
+    # the last edge batch measured the point it stopped at (within EDGE_RADIUS coded, 0.0015 J/m2 here)
+    assert edge["G"].iloc[-1] == pytest.approx(o["parameters"]["jkr_surface_energy"], abs=EDGE_RADIUS * 0.01)
+    assert s.cost_used < 500  # it stopped instead of spending the budget
+    assert "lies above what standard reaches" in out_of_range_sentence(o, 42.3, "standard")
+
+
 def test_calibrate_mfbo_cli(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = CliRunner().invoke(main, ["calibrate", "--method", "mfbo", "--fidelities", "quick,standard",
@@ -69,3 +94,11 @@ def test_calibrate_mfbo_cli(tmp_path, monkeypatch):
     r = CliRunner().invoke(main, ["report", "--name", "m"])
     assert r.exit_code == 0
     assert "Multi-fidelity calibration" in (tmp_path / "runs/m/report/report.md").read_text()
+    out = ["--set", "parameters.jkr_surface_energy.high=0.03", "--set", "parameters.jkr_surface_energy.default=0.02"]
+    r = CliRunner().invoke(main, ["calibrate", "--method", "mfbo", "--fidelities", "quick,standard",
+                                  "--costs", "quick=1,standard=20", "--budget", "2000", "--backend", MF,
+                                  "--factors", "G", "--name", "o", "--quiet", *out])
+    assert r.exit_code == 3 and "Stopped: the target 42.3 deg lies above what standard reaches" in r.output
+    assert "widen parameters.jkr_surface_energy.high" in r.output
+    assert CliRunner().invoke(main, ["report", "--name", "o", *out]).exit_code == 0
+    assert "lies above what standard reaches" in (tmp_path / "runs/o/report/report.md").read_text()

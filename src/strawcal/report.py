@@ -33,6 +33,7 @@ from .stages.artifacts import (
     SteepestSummary,
     SurrogateSummary,
     VerifySummary,
+    out_of_range_sentence,
 )
 from .stages.replicates import replication_text
 from .store import atomic_write_text
@@ -320,6 +321,8 @@ def _mfbo(sec: Section, s: MFBOSummary, config: Config) -> None:
           + ", ".join(f"{f} {c:g}" for f, c in s.costs.items()) + f" per run; cost used {s.cost_used:g} of "
           f"{s.budget:g}: " + ", ".join(f"{f} {d['simulations']} runs" for f, d in s.per_fidelity.items())
           + f". Co-kriging rho {s.rho:.2f}.")
+    if s.out_of_range:
+        sec.key("Stopped: " + out_of_range_sentence(s.out_of_range, s.target_angle_deg, s.fidelities[-1]) + ".")
     if s.parameter_intervals:
         sec.p("Calibrated values with the range predicted within the verification's 95 % CI half-width "
               "of the target: " + intervals_text(s.parameter_intervals, _units(config)) + ".")

@@ -197,10 +197,16 @@ def intervals_text(intervals: dict[str, dict], units: dict[str, str] | None = No
     >>> intervals_text({"jkr_surface_energy": {"value": 0.08, "low": 0.066, "high": 0.094, "clipped": False}},
     ...                {"jkr_surface_energy": "J/m2"})
     'jkr_surface_energy = 0.08 [0.066, 0.094] J/m2'
+    >>> intervals_text({"G": {"value": 0.17, "low": 0.17, "high": 0.17, "clipped": False, "off_target": True}})
+    'G = 0.17 (no interval: the final model does not predict the target here)'
     """
     parts = []
     for name, iv in intervals.items():
         unit = (units or {}).get(name, "")
+        if iv.get("off_target"):
+            parts.append(f"{name} = {iv['value']:.4g}" + (f" {unit}" if unit else "")
+                         + " (no interval: the final model does not predict the target here)")
+            continue
         clip = " (to the edge of the searched range)" if iv.get("clipped") else ""
         parts.append(f"{name} = {iv['value']:.4g} [{iv['low']:.4g}, {iv['high']:.4g}]"
                      + (f" {unit}" if unit else "") + clip)

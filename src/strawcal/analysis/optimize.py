@@ -129,15 +129,17 @@ def parameter_intervals(profs: dict[str, dict[str, list[float]]], x_opt: dict[st
     >>> p = {"G": {"x": [0.0, 0.05, 0.1, 0.15, 0.2], "angle": [30.0, 36.0, 42.0, 48.0, 54.0]}}
     >>> parameter_intervals(p, {"G": 0.1}, 42.0, 6.0)["G"]
     {'value': 0.1, 'low': 0.05, 'high': 0.15, 'clipped': False}
+    >>> parameter_intervals(p, {"G": 0.1}, 60.0, 2.0)["G"]["off_target"]  # the model misses the target there
+    True
     """
     out = {}
     for name, pr in profs.items():
         x, y = np.asarray(pr["x"]), np.asarray(pr["angle"])
         ok = np.abs(y - target) <= half_width + 1e-12
         i = int(np.argmin(np.abs(x - x_opt[name])))
-        if not ok[i]:
+        if not ok[i]:  # the model no longer puts the target here: no interval, only the value
             out[name] = {"value": float(x_opt[name]), "low": float(x_opt[name]), "high": float(x_opt[name]),
-                         "clipped": False}
+                         "clipped": False, "off_target": True}
             continue
         lo = hi = i
         while lo > 0 and ok[lo - 1]:

@@ -347,11 +347,25 @@ class MFBOSummary(StageSummary):
     parameters: dict[str, float] | None
     parameter_intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     optimum: Optimum | None = None
+    # set when the search stopped because the target lies outside what the highest fidelity
+    # reaches in the box: side, bound95_deg, parameters, n_measured, bounds_to_widen
+    out_of_range: dict[str, Any] | None = None
 
     @classmethod
     def _decode(cls, values):
         opt = values.get("optimum")
         return {**values, "optimum": Optimum.from_json(opt) if opt else None}
+
+
+def out_of_range_sentence(o: dict[str, Any], target: float, fidelity: str) -> str:
+    """What ``out_of_range`` says, for the log, the CLI and the report."""
+    most = "at most" if o["side"] == "above" else "at least"
+    where = ", ".join(f"{k} = {v:.4g}" for k, v in o["parameters"].items())
+    runs = (f"; {o['n_measured']} {fidelity} runs there gave {o['measured_mean_deg']:.2f} deg"
+            if o.get("n_measured") else "; not measured there")
+    fix = f"widen {', '.join(o['bounds_to_widen'])} or calibrate another factor"
+    return (f"the target {target:g} deg lies {o['side']} what {fidelity} reaches in the search ranges: "
+            f"{most} {o['bound95_deg']:.2f} deg (95 % band of the model, at {where}{runs}); {fix}")
 
 
 STAGES: dict[str, type[StageSummary]] = {

@@ -20,10 +20,16 @@ Loop, with the budget in cost units (one run costs its fidelity's cost):
    posterior (spread apart), each at the fidelity whose share of the predictive variance
    per unit cost is larger: rho^2 var_low / cost_low against var_delta / cost_high. Once the
    budget left cannot pay for a verification (two high-fidelity runs), the search stops.
+4. when the target lies outside the high-fidelity posterior's 95 % band everywhere in the
+   search box, a batch of high-fidelity runs measures the point where the band comes
+   closest; once that point has been measured and the band still misses, the search stops
+   and the summary's ``out_of_range`` names the bound to widen, rather than spending the
+   budget on runs that cannot reach the target.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -40,7 +46,7 @@ from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
 from ..verdict import equivalence_verdict, resolve_target
-from .artifacts import MFBOSummary, Optimum
+from .artifacts import MFBOSummary, Optimum, out_of_range_sentence
 from .bo import reference_point
 from .common import atomic_stage, write_contact_sheet, write_csv
 
@@ -100,6 +106,33 @@ class CoKriging:
 
     def noise_high(self) -> float:
         return noise_sd(self.delta) if self.delta is not None else self.delta_sd
+
+
+EDGE_RADIUS = 0.15  # coded distance within which a high-fidelity run measured a point
+
+
+def _out_of_range(predict, space: ParameterSpace, target: float, tol: float, seed: int) -> dict[str, Any] | None:
+    """Where the high-fidelity 95 % band (latent mean +- 1.96 sd) misses target +- tol over
+    the whole box: the side the target lies on and the point where the band comes closest;
+    None when the band reaches the target somewhere."""
+    k = len(space)
+    x = np.vstack([qmc.scale(qmc.Sobol(k, scramble=True, seed=seed).random(1024), -1, 1),
+                   np.array(list(itertools.product((-1.0, 1.0), repeat=k)))])
+    mu, sd = predict(x)[:2]
+    upper, lower = mu + 1.96 * sd, mu - 1.96 * sd
+    if upper.max() < target - tol:
+        j, side, bound = int(np.argmax(upper)), "above", float(upper.max())
+    elif lower.min() > target + tol:
+        j, side, bound = int(np.argmin(lower)), "below", float(lower.min())
+    else:
+        return None
+    band = upper if side == "above" else -lower
+    # per factor, the face of the box (coded beyond +-0.9) where the band comes closer to the target
+    at = [f"parameters.{f.name}.{'high' if band[x[:, i] >= 0.9].max() >= band[x[:, i] <= -0.9].max() else 'low'}"
+          for i, f in enumerate(space.factors)]
+    return {"side": side, "coded": x[j].tolist(),
+            "parameters": dict(zip(space.names, map(float, space.to_natural(x[j][None, :])[0]), strict=True)),
+            "predicted_angle_deg": float(mu[j]), "bound95_deg": bound, "bounds_to_widen": at}
 
 
 def _half_width(angles: np.ndarray) -> float:
@@ -173,6 +206,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
         simulate(init, low, "initial", 0)
     simulate(init[:3] if low != high else init, high, "initial", 0)
     verification: dict[str, Any] | None = None
+    out_of_range: dict[str, Any] | None = None
     attempts: list[dict[str, Any]] = []
     iteration, predict, sigma_h, rho = 0, None, None, 1.0
     while spent[0] < budget:
@@ -196,6 +230,20 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             d = np.sqrt((((fam.points - ref) ** 2) * weights).sum(axis=1))
             cand = fam.points[int(np.argmin(d))]
         left = budget - spent[0]
+        edge = _out_of_range(predict, space, target, tol, seed + iteration) if cand is None else None
+        if edge is not None:
+            hx = hi_rows[cols].to_numpy(float)
+            near = hi_rows[np.linalg.norm(hx - np.array(edge["coded"]), axis=1) <= EDGE_RADIUS]
+            edge["n_measured"] = len(near)
+            edge["measured_mean_deg"] = float(near["angle"].mean()) if len(near) else None
+            if len(near) < batch and left >= batch * costs[high]:
+                log(f"  the target looks out of range at {high}; measuring the nearest point "
+                    f"({', '.join(f'{n} = {v:.4g}' for n, v in edge['parameters'].items())}) there")
+                simulate(np.repeat(np.array(edge["coded"])[None, :], batch, axis=0), high, "edge", iteration)
+                continue
+            out_of_range = edge
+            log("  stopped: " + out_of_range_sentence(edge, target, high))
+            break
         n_need = min(max_verify, max(3, math.ceil((2.1 * sigma_h / ci_half_width_deg) ** 2)))
         confident = cand is not None and predict(cand[None, :])[1][0] <= ci_half_width_deg / 2
         reserve = cand is not None and left < (n_need + batch) * costs[high]
@@ -280,7 +328,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
         noise={"high_sd_deg": float(sigma_h) if sigma_h is not None else None},
         verification=verification, attempts=attempts,
         parameters=verification["parameters"] if verification else None,
-        parameter_intervals=intervals,
+        parameter_intervals=intervals, out_of_range=out_of_range,
         optimum=Optimum(model="co-kriging" if low != high else "gp", reachable=True,
                         parameters=verification["parameters"],
                         predicted_angle_deg=verification["predicted_angle_deg"],
