@@ -3,7 +3,9 @@
 Groups the finished runs under ``runs/<campaign>/runs/`` by fidelity and parameter point and
 prints per group the runs by status, the angle's mean +- sd over the seeds with its 95 % CI,
 the equivalence verdict against the config's target (``strawcal.verdict``) and the LIGGGHTS
-wall time per run. Reads result.json files only, so it can watch a running campaign, for
+wall time per run. Runs with at least two silhouette flanks steeper than 70 degrees
+(``strawcal.geometric.wall_flanks``: a pile that partly stands, with a wall beside a slope)
+are counted, and the verdict is repeated without them. Reads result.json files only, so it can watch a running campaign, for
 example a verification at standard that has not ended yet. Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
@@ -17,6 +19,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from strawcal.config import load_config
+from strawcal.geometric import wall_flanks
 from strawcal.verdict import equivalence_verdict
 
 
@@ -51,6 +54,14 @@ def main() -> None:
             print(f"  {angles[0]:.2f} deg (n = 1)")
         if len(angles) > 1:
             print(f"  angles: {', '.join(f'{x:.2f}' for x in angles)}; sd {statistics.stdev(angles):.2f} deg")
+        ok = [r for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
+        walled = [r for r in ok if wall_flanks(r.get("image"))[0] >= 2]
+        if walled:
+            print(f"  partly standing (2 or more flanks above 70 deg): {len(walled)} of {len(ok)} runs, at "
+                  + ", ".join(f"{r['angle_deg']:.2f}" for r in walled) + " deg")
+            rest = [r["angle_deg"] for r in ok if r not in walled]
+            if len(rest) >= 2:
+                print("  without them: " + equivalence_verdict(rest, cfg.target(), tol).sentence())
 
 
 if __name__ == "__main__":

@@ -129,6 +129,21 @@ STANDING_HEIGHT_RATIO = 0.8
 STANDING_WALL_DEG = 70.0
 
 
+def wall_flanks(image: dict | None, limit_deg: float = STANDING_WALL_DEG) -> tuple[int, int]:
+    """(flanks steeper than ``limit_deg``, views whose flank leans the wrong way) in a run's
+    image measurement (result.json ``image``): the marks of a pile that partly stands, a
+    cohesive block with a wall on one side and a slope on the other.
+
+    >>> wall_flanks({"views": [{"left_deg": 15.7, "right_deg": 89.8},
+    ...                        {"error": "a flank leans the wrong way: this is not a heap on a base plate"}]})
+    (1, 1)
+    """
+    views = (image or {}).get("views") or []
+    steep = sum(1 for v in views for side in ("left_deg", "right_deg") if (v.get(side) or 0.0) > limit_deg)
+    wrong = sum(1 for v in views if "leans the wrong way" in (v.get("error") or ""))
+    return steep, wrong
+
+
 def is_standing(final: PileShape, filled: PileShape, cylinder_radius_m: float,
                 wall_angle_deg: float | None = None) -> bool:
     """The column did not collapse: it kept most of its height, and either its footprint
