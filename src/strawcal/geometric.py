@@ -144,6 +144,24 @@ def wall_flanks(image: dict | None, limit_deg: float = STANDING_WALL_DEG) -> tup
     return steep, wrong
 
 
+def no_angle_status(image: dict) -> tuple[str, str]:
+    """(status, reason) of a run whose rendered views gave no image angle: "standing" when at
+    least half the views show a flank leaning the wrong way (a lump that overhangs its base,
+    not a heap), else "failed" with the views' errors. Never the profile angle instead: the
+    two estimators read about 14 degrees apart, and a mean must not mix them.
+
+    >>> no_angle_status({"views": [{"error": "a flank leans the wrong way: this is not a heap on a base plate"}] * 8})
+    ('standing', 'no heap: 8 of 8 views show a flank leaning the wrong way (the pile overhangs its base); no angle')
+    """
+    views = image.get("views") or []
+    wrong = wall_flanks(image)[1]
+    if views and 2 * wrong >= len(views):
+        return "standing", (f"no heap: {wrong} of {len(views)} views show a flank leaning the wrong way "
+                            "(the pile overhangs its base); no angle")
+    errors = sorted({v["error"] for v in views if v.get("error")})
+    return "failed", "no flank could be fitted in any view" + (": " + "; ".join(errors) if errors else "")
+
+
 def is_standing(final: PileShape, filled: PileShape, cylinder_radius_m: float,
                 wall_angle_deg: float | None = None) -> bool:
     """The column did not collapse: it kept most of its height, and either its footprint

@@ -24,7 +24,7 @@ from .config import Config
 from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, write_deck
 from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
-from .geometric import is_standing, pile_shape, profile_angle
+from .geometric import is_standing, no_angle_status, pile_shape, profile_angle
 from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
 from .store import RESULT_NAME, atomic_write_json, atomic_write_text, json_safe
 
@@ -261,6 +261,8 @@ def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_view
     if method == "image" and result.image.get("angle_deg") is not None:
         result.angle_deg, result.angle_sd_deg = result.image["angle_deg"], result.image["sd_deg"]
         result.angle_method = "image"
+    elif method == "image" and result.image:  # views rendered, none gave an angle
+        result.status, result.reason = no_angle_status(result.image)
     elif math.isfinite(prof.angle_deg):
         result.angle_deg, result.angle_sd_deg = prof.angle_deg, prof.sd_deg
         result.angle_method = "profile"
