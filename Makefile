@@ -79,13 +79,16 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # defaults (3.2 deg, n = 4) a half-width of 2 deg takes about 13 verification runs (494 cost
 # units at 38 a run); at G = 0.17 the sd was larger (README), and 700 buys at most 14. A
 # resumed campaign must be given the same MF_ARGS (the budget shapes the choices near the end).
+# Measured (README, 2026-12-17): with G alone 42.3 deg is out of reach at standard (the heaps
+# stay at 33-35 deg; above G = 0.17 the column partly stands), so this campaign ends REJECTED
+# and its summary's out_of_range says which bound to widen; its report is still written.
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
 
 runs/$(CAMPAIGN)_standard/mfbo/summary.json: $(CONFIG)
 	strawcal calibrate --method mfbo --fidelities quick,standard $(if $(CONFIG),--config $(CONFIG)) \
-	  --name $(CAMPAIGN)_standard $(if $(JOBS),--jobs $(JOBS)) $(MF_ARGS)
+	  --name $(CAMPAIGN)_standard $(if $(JOBS),--jobs $(JOBS)) $(MF_ARGS) || [ $$? -eq 3 ]
 
 clean-campaign:
 	rm -rf $(DIR)

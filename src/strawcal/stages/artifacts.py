@@ -348,7 +348,7 @@ class MFBOSummary(StageSummary):
     parameter_intervals: dict[str, dict[str, Any]] = field(default_factory=dict)
     optimum: Optimum | None = None
     # set when the search stopped because the target lies outside what the highest fidelity
-    # reaches in the box: side, bound95_deg, parameters, n_measured, bounds_to_widen
+    # reaches in the box: side, bound95_deg, parameters, n_measured (n_tried), bounds_to_widen
     out_of_range: dict[str, Any] | None = None
 
     @classmethod
@@ -361,8 +361,12 @@ def out_of_range_sentence(o: dict[str, Any], target: float, fidelity: str) -> st
     """What ``out_of_range`` says, for the log, the CLI and the report."""
     most = "at most" if o["side"] == "above" else "at least"
     where = ", ".join(f"{k} = {v:.4g}" for k, v in o["parameters"].items())
-    runs = (f"; {o['n_measured']} {fidelity} runs there gave {o['measured_mean_deg']:.2f} deg"
-            if o.get("n_measured") else "; not measured there")
+    tried = o.get("n_tried", o.get("n_measured", 0))
+    runs = (f"; {o['n_measured']} {fidelity} runs there gave {o['measured_mean_deg']:.2f} deg" if o.get("n_measured")
+            else "; not measured there")
+    if tried > o.get("n_measured", 0):
+        runs += f", {tried - o.get('n_measured', 0)} more gave no angle"
+
     fix = f"widen {', '.join(o['bounds_to_widen'])} or calibrate another factor"
     return (f"the target {target:g} deg lies {o['side']} what {fidelity} reaches in the search ranges: "
             f"{most} {o['bound95_deg']:.2f} deg (95 % band of the model, at {where}{runs}); {fix}")

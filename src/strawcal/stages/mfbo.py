@@ -232,10 +232,11 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
         left = budget - spent[0]
         edge = _out_of_range(predict, space, target, tol, seed + iteration) if cand is None else None
         if edge is not None:
-            hx = hi_rows[cols].to_numpy(float)
-            near = hi_rows[np.linalg.norm(hx - np.array(edge["coded"]), axis=1) <= EDGE_RADIUS]
-            edge["n_measured"] = len(near)
-            edge["measured_mean_deg"] = float(near["angle"].mean()) if len(near) else None
+            tried = h[h["fidelity"] == high]  # standing or failed runs there count as tried
+            near = tried[np.linalg.norm(tried[cols].to_numpy(float) - np.array(edge["coded"]), axis=1) <= EDGE_RADIUS]
+            got = near["angle"].dropna()
+            edge["n_measured"], edge["n_tried"] = len(got), len(near)
+            edge["measured_mean_deg"] = float(got.mean()) if len(got) else None
             if len(near) < batch and left >= batch * costs[high]:
                 log(f"  the target looks out of range at {high}; measuring the nearest point "
                     f"({', '.join(f'{n} = {v:.4g}' for n, v in edge['parameters'].items())}) there")
