@@ -2,10 +2,11 @@
 
 Groups the finished runs under ``runs/<campaign>/runs/`` by fidelity and parameter point and
 prints per group the runs by status, the angle's mean +- sd over the seeds with its 95 % CI,
-the equivalence verdict against the config's target (``strawcal.verdict``) and the LIGGGHTS
-wall time per run. Runs with at least two silhouette flanks steeper than 70 degrees
-(``strawcal.geometric.wall_flanks``: a pile that partly stands, with a wall beside a slope)
-are counted, and the verdict is repeated without them. Reads result.json files only, so it can watch a running campaign, for
+the equivalence verdict against the config's target (``strawcal.verdict``), the LIGGGHTS
+wall time per run and the fills' bulk density. Runs with at least two silhouette flanks
+steeper than 70 degrees (``strawcal.geometric.wall_flanks``: a pile that partly stands, with
+a wall beside a slope) are counted, and the verdict is repeated without them. Reads
+result.json files only, so it can watch a running campaign, for
 example a verification at standard that has not ended yet. Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
@@ -47,7 +48,9 @@ def main() -> None:
         walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
         status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
         wall = f"; wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
-        print(f"{fid} at {changed}: {len(runs)} runs ({status}){wall}")
+        bulk = [r["bulk_density_kg_m3"] for r in runs if r.get("bulk_density_kg_m3")]
+        fill = f"; fill {min(bulk):.2f}-{max(bulk):.2f} kg/m3" if bulk else ""
+        print(f"{fid} at {changed}: {len(runs)} runs ({status}){wall}{fill}")
         if len(angles) >= 2:
             print("  " + equivalence_verdict(angles, cfg.target(), tol).sentence())
         elif angles:
