@@ -68,7 +68,10 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     assert r.exit_code == 3 and any(line.split(":")[0] in ("CONSISTENT", "REJECTED")
                                     for line in r.output.splitlines()), r.output
     assert "seeds would verify it" in r.output
-    assert json.loads((tmp_path / "v3" / "summary.json").read_text())["verdict"] != "verified"
+    v3 = json.loads((tmp_path / "v3" / "summary.json").read_text())
+    assert v3["verdict"] != "verified"
+    # a rejected verification's values are a candidate, never "calibrated"
+    assert ("candidate, not calibrated (rejected): " if v3["verdict"] == "rejected" else "calibrated: ") in r.output
     r = CliRunner().invoke(main, ["report", "--name", "v", "--out", "."])
     assert r.exit_code == 0, r.output
 

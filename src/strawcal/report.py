@@ -386,18 +386,25 @@ def _result(d: Path, config: Config, found: dict[str, StageSummary]) -> Section:
     for c in cals:
         sec.key(f"{c.label[0].upper() + c.label[1:]}: {Verdict(**c.equivalence).sentence()}.")
     best = cals[0]
+    rejected = best.equivalence.get("verdict") == "rejected"
     units = _units(config)
     rows = []
     for f in config.space.factors:
         iv = best.intervals.get(f.name, {})
-        calibrated = f.name in best.parameters
+        off = bool(iv.get("off_target"))
+        if f.name in best.parameters:
+            source = (("candidate" if rejected else "calibrated")
+                      + (" (no range: the final model misses the target here)" if off else
+                         " (range to the edge of the search)" if iv.get("clipped") else ""))
+        else:
+            source = "measured (config default)" if f.code in config.measured else "config default"
         rows.append({"code": f.code, "parameter": f.name, "unit": units.get(f.name, ""),
                      "value": best.parameters.get(f.name, f.default),
-                     "range low": iv.get("low"), "range high": iv.get("high"),
-                     "source": ("calibrated" + (" (range to the edge of the search)" if iv.get("clipped") else "")
-                                if calibrated else
-                                "measured (config default)" if f.code in config.measured else "config default")})
-    sec.p(f"Calibrated parameter set of the {best.label}. Its range is the set of values predicted "
+                     "range low": None if off else iv.get("low"), "range high": None if off else iv.get("high"),
+                     "source": source})
+    what = ("Candidate parameter set, not calibrated (its verification rejected it),"
+            if rejected else "Calibrated parameter set")
+    sec.p(f"{what} of the {best.label}. Its range is the set of values predicted "
           "within the verification's 95 % CI half-width of the target, the other factors held:")
     sec.table(rows, ["code", "parameter", "value", "range low", "range high", "unit", "source"])
     sheet = d / best.stage / "contact_sheet.png"
