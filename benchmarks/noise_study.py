@@ -11,10 +11,14 @@ scatter of the angle into:
 2. seed: the between-seed sd of three estimators, the image angle (silhouettes, as a photo
    sees the pile), the profile angle (per-sector envelopes) and a cone fitted to the whole
    heightmap (strawcal.geometric.cone_angle);
-3. rest time: the same seeds with the default rest criterion, at least 2 s of rest, and a
-   10 s total as in the paper (``--rest 2,10``; a value of 10 or more is a total).
+3. rest time: how far the angle still moves after the rest criterion stopped the run. Each
+   run goes on resting to the times of ``--rest`` (seconds after the lift; the fidelity
+   option rest_checkpoints_s) and measures the pile again at each, so one run per seed
+   gives every rest time (LIGGGHTS is deterministic: its log matches a run that stops at
+   the criterion line for line up to that point). The paper simulates 10 s in all; the
+   study prints the total each checkpoint reached.
 
-    python benchmarks/noise_study.py --fidelity quick --seeds 5 [--rest 2,10] [--jobs 2]
+    python benchmarks/noise_study.py --fidelity quick --seeds 5 [--rest 2,9.5] [--jobs 2]
 """
 
 import argparse
@@ -24,10 +28,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
 from strawcal.dump import Snapshot, read_dump
+from strawcal.errors import ConfigError
 from strawcal.geometric import cone_angle
 from strawcal.render import measure_views
 
@@ -38,6 +44,15 @@ def sd(v):
 
 def fmt(v):
     return f"{statistics.mean(v):6.2f} +- {sd(v):5.2f} (n = {len(v)})" if v else "none"
+
+
+def fmt_ci(v):
+    """mean +- sd (n), and the 95 % t interval of the mean."""
+    if len(v) < 2:
+        return fmt(v)
+    h = scipy.stats.t.ppf(0.975, len(v) - 1) * sd(v) / math.sqrt(len(v))
+    m = statistics.mean(v)
+    return f"{fmt(v)}, 95 % CI {m - h:+.2f} to {m + h:+.2f}"
 
 
 def synthetic_cone(angle_deg: float, base_radius: float, r: float, rng) -> Snapshot:
@@ -60,16 +75,30 @@ def main():
     ap.add_argument("--fidelity", default="tiny")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--rest", default="2,10", help="rest variants in s ('' for none); >= 10: a total")
+    ap.add_argument("--rest", default="2,9.5",
+                    help="rest checkpoints in s after the lift ('' for none), e.g. 2,9.5")
     ap.add_argument("--out", default="runs/bench_noise")
     a = ap.parse_args()
-    cfg = load_config()
+    try:
+        variants = sorted(float(v) for v in a.rest.split(",") if v.strip())
+    except ValueError:
+        ap.error(f"--rest {a.rest!r}: give times in seconds after the lift, separated by commas")
+    fid = load_config().fidelity(a.fidelity)
+    over = {}
+    if variants:  # the checkpoints lengthen each run: let its time limit grow with them
+        over = {f"fidelity.{a.fidelity}.rest_checkpoints_s": variants,
+                f"fidelity.{a.fidelity}.timeout_s": round(max(fid.timeout_s, fid.timeout_s * (
+                    1 + variants[-1]) / (1 + fid.rest_max_s)))}
+    try:
+        cfg = load_config(overrides=over)
+    except ConfigError as exc:
+        ap.error(f"--rest {a.rest!r}: {exc}")
     fid = cfg.fidelity(a.fidelity)
     seeds = list(range(1, a.seeds + 1))
     t0 = time.perf_counter()
     ev = Evaluator(cfg, Path(a.out) / a.fidelity, fidelity=a.fidelity, jobs=a.jobs, log=print,
                    shared_packings=False)
-    base = ev.evaluate([{}] * len(seeds), seeds, "default rest")
+    base = ev.evaluate([{}] * len(seeds), seeds, "default rest" + (f", then on to {a.rest} s" if variants else ""))
     m = ev.density
     print(f"\nfidelity {a.fidelity}, default parameters, seeds {seeds[0]}-{seeds[-1]}, particles "
           f"{m.particle_density_kg_m3:.2f} kg/m3 ({m.mode}), {fid.n_views} views per set")
@@ -117,32 +146,32 @@ def main():
     print(f"   bulk density of the fills {fmt(bulks)} kg/m3; failed/standing: "
           f"{len(base) - len(ok)} of {len(base)}")
 
-    # 3. rest time
-    variants = [float(v) for v in a.rest.split(",") if v.strip()]
-    if variants:
-        dt_step = [float(r["simulated_time_s"]) / int(r["phases"]["done"]["step"]) for r in ok]
-        t_lift = statistics.mean(int(r["phases"]["lifted"]["step"]) * d for r, d in zip(ok, dt_step, strict=True))
-        t_rest = statistics.mean(r["simulated_time_s"] - int(r["phases"]["lifted"]["step"]) * d
-                                 for r, d in zip(ok, dt_step, strict=True))
+    # 3. rest time, from the checkpoints of the same runs
+    if variants and ok:
+        def at(r, phase):
+            return int(r["phases"][phase]["step"]) * float(r["simulated_time_s"]) / int(r["phases"]["done"]["step"])
+        t_lift = [at(r, "lifted") for r in ok]
+        t_stop = [at(r, "rest") for r in ok]
         v_end = [float(r["phases"]["rest"]["vrms"]) for r in ok]
-        print(f"\n3. rest time (the default criterion stopped {t_rest:.2f} s after the lift, at "
-              f"{t_lift + t_rest:.2f} s in all; final rms velocity {min(v_end):.2g}-{max(v_end):.2g} m/s)")
-        ref = {r["seed"]: r for r in ok}
-        for v in variants:
-            rest = v - t_lift if v >= 10 else v
-            over = {f"fidelity.{a.fidelity}.rest_min_s": round(rest, 3),
-                    f"fidelity.{a.fidelity}.rest_max_s": round(rest + fid.check_interval_s, 3)}
-            evv = Evaluator(load_config(overrides=over), Path(a.out) / a.fidelity, fidelity=a.fidelity,
-                            jobs=a.jobs, log=print, shared_packings=False)
-            res = [r for r in evv.evaluate([{}] * len(seeds), seeds, f"rest {v:g} s") if r["status"] == "ok"]
-            label = f"{v:g} s total" if v >= 10 else f"at least {v:g} s of rest"
-            v_end = [float(r["phases"]["rest"]["vrms"]) for r in res]
-            print(f"   {label:>22}: final rms velocity {min(v_end):.2g}-{max(v_end):.2g} m/s "
-                  f"(n = {len(res)})")
-            for method in ("image", "profile"):
-                d = [r[method]["angle_deg"] - ref[r["seed"]][method]["angle_deg"] for r in res if r["seed"] in ref]
-                print(f"   {label:>22}, {method:>7}: {fmt([r[method]['angle_deg'] for r in res])}; "
-                      f"minus the default rest, same seed: {fmt(d)}")
+        print(f"\n3. rest time (the criterion stopped {statistics.mean(b - a for a, b in zip(t_lift, t_stop, strict=True)):.2f}"
+              f" s after the lift, at {statistics.mean(t_stop):.2f} s in all; rms velocity there "
+              f"{min(v_end):.2g}-{max(v_end):.2g} m/s; n = {len(ok)})")
+        for k, v in enumerate(variants):
+            cps = [(r, r["rest_checkpoints"][k]) for r in ok
+                   if len(r.get("rest_checkpoints") or []) > k and "time_s" in r["rest_checkpoints"][k]]
+            if not cps:
+                print(f"   {v:g} s after the lift: no run has this checkpoint")
+                continue
+            totals = [c["time_s"] for _, c in cps]
+            vrms = [c["vrms"] for _, c in cps]
+            label = f"{v:g} s after the lift"
+            print(f"   {label:>22}: {min(totals):.2f}-{max(totals):.2f} s in all, rms velocity "
+                  f"{min(vrms):.2g}-{max(vrms):.2g} m/s (n = {len(cps)})")
+            for method, key in (("image", "image_angle_deg"), ("profile", "profile_angle_deg")):
+                got = [c[key] for _, c in cps if c.get(key) is not None]
+                d = [c[key] - r[method]["angle_deg"] for r, c in cps
+                     if c.get(key) is not None and r[method].get("angle_deg") is not None]
+                print(f"   {label:>22}, {method:>7}: {fmt(got)}; minus the criterion's, same pile: {fmt_ci(d)}")
     print(f"\n{time.perf_counter() - t0:.0f} s for the study (finished runs are reused)")
 
 

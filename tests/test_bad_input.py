@@ -129,6 +129,8 @@ CASES = [
     (["status", "--out", "{d}/nocampaign"], 2, "no campaign folder"),
     (["config", "--set", "fidelity.quick.vtk=all"], 2, "choose one of 'off', 'states', 'series'"),
     (["config", "--set", "fidelity.tiny.frame_interval_s=0"], 2, "it must be >= 0.001 s"),
+    (["config", "--set", "fidelity.standard.rest_checkpoints_s=[8.9, 2]"], 2, "in ascending order"),
+    (["config", "--set", "fidelity.standard.rest_checkpoints_s=2"], 2, "must be a list of at most 8 times"),
     (["status", "--watch", "5", "--json"], 2, "--watch and --json do not mix"),
     (["status", "--watch", "0"], 2, "Invalid value for '--watch'"),
     (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),

@@ -105,6 +105,23 @@ def test_pack_and_lift_decks_split_the_test_at_the_strike_off(config):
         RunSpec(base, 3, "tiny", "lift")
 
 
+def test_rest_checkpoints_extend_the_deck_after_its_final_pile(config):
+    from strawcal.config import load_config
+    from strawcal.deck import run_id_for
+    plain = render_deck(deck_context(config, RunSpec({}, 3, "tiny"), "x")[0])
+    assert "rest_1.dump" not in plain and "upto" not in plain
+    plain_cfg = load_config()
+    cfg = load_config(overrides={"fidelity.tiny.rest_checkpoints_s": [0.5, 1.5]})
+    deck = render_deck(deck_context(cfg, RunSpec({}, 3, "tiny"), "x")[0])
+    # the run's own final pile comes first, the checkpoints after it, in order
+    order = [deck.index(k) for k in ("variable        lifted equal ${nstep}", "final.dump", "undump          frames",
+                                      "rest_1.dump", "rest_2.dump", "phase=done")]
+    assert order == sorted(order)
+    assert 'if "${nstep} < ${cp2}" then "run ${cp2} upto"' in deck
+    spec = RunSpec({}, 3, "tiny")
+    assert run_id_for(cfg, spec, "v") != run_id_for(plain_cfg, spec, "v")
+
+
 def test_bulk_matched_density_is_found_once_and_reused(liggghts, config, tmp_path):
     from strawcal.density import resolve_density
 
@@ -170,8 +187,21 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
     out = r.stdout
     for needle in ("1. measurement only", "view-choice sd of one set", "extractor error: mean",
                    "2. between-seed scatter", "image:", "profile:", "cone:", "bulk density of the fills",
-                   "3. rest time", "at least 0.5 s of rest"):
+                   "3. rest time", "0.5 s after the lift", "minus the criterion's, same pile"):
         assert needle in out, needle
+    # one run per seed: the run stops at its criterion (its angle), then rests on to the
+    # checkpoint and measures the pile again there
+    for f in (tmp_path / "n" / "tiny" / "runs").glob("*/result.json"):
+        res = json.loads(f.read_text())
+        (cp,) = res["rest_checkpoints"]
+        lifted, rested = (int(res["phases"][k]["step"]) for k in ("lifted", "rest"))
+        assert cp["step"] > rested and cp["rest_s"] == pytest.approx(0.5, abs=1e-6)
+        assert cp["image_angle_deg"] is not None and cp["profile_angle_deg"] is not None
+        assert (f.parent / "rest_1.dump").is_file() and int(res["phases"]["done"]["step"]) == cp["step"]
+        # ParaView shows the final pile where the criterion stopped, not at the checkpoint
+        import xml.etree.ElementTree as ET
+        last = max(float(d.get("timestep")) for d in ET.parse(f.parent / "post" / "repose.pvd").iter("DataSet"))
+        assert last == pytest.approx(rested * res["simulated_time_s"] / cp["step"], rel=1e-6)
 
 
 def _liggghts_under(folder):

@@ -42,6 +42,11 @@ def _walltime() -> dict[str, Any]:
     return {"kind": "walltime"}
 
 
+def _times(hi: float, max_items: int) -> dict[str, Any]:
+    # a strictly ascending list of positive times in seconds
+    return {"kind": "times", "hi": hi, "max_items": max_items}
+
+
 def _name() -> dict[str, Any]:
     # Campaign and class names end up in paths, never in decks; still keep them tame.
     return {"kind": "name"}
@@ -209,6 +214,13 @@ class Fidelity:
     vtk: str = field(default="states", metadata=_choice("off", "states", "series"))
     movie: bool = field(default=True, metadata=_bool())
     frame_interval_s: float = field(default=0.02, metadata=_num(0.001, 1.0, unit="s"))
+    # Rest checkpoints, in seconds after the lift: once the rest criterion has stopped the
+    # run (final.dump, the run's angle), LIGGGHTS goes on to each of these times and dumps
+    # the pile again (rest_1.dump, ...), measured the same way into result.json's
+    # rest_checkpoints. One run so shows how far the angle still moves with more rest
+    # (benchmarks/noise_study.py). A checkpoint the criterion has already passed is taken
+    # where it stopped. Empty (the default): the run ends at its criterion.
+    rest_checkpoints_s: tuple[float, ...] = field(default=(), metadata=_times(60.0, 8))
 
     # the fields that say what a run leaves to look at, not what it simulates
     OUTPUT_FIELDS = ("vtk", "movie", "frame_interval_s")
@@ -328,6 +340,16 @@ def _check_value(where: str, value: Any, spec: dict[str, Any]) -> Any:
         if not items or any(c.strip() not in "ABCDEFG" or len(c.strip()) != 1 for c in items):
             raise ConfigError(f"{where} = {value!r} must name factors by code, e.g. 'C,E,G'.")
         return ",".join(c.strip() for c in items)
+    if kind == "times":
+        items = value if isinstance(value, list | tuple) else None
+        if (items is None or len(items) > spec["max_items"]
+                or any(isinstance(t, bool) or not isinstance(t, int | float) or not 0 < t <= spec["hi"]
+                       for t in items)
+                or any(b <= a for a, b in zip(items, items[1:], strict=False))):
+            raise ConfigError(f"{where} = {value!r} must be a list of at most {spec['max_items']} "
+                              f"times in seconds, each > 0 and <= {spec['hi']:g}, in ascending order, "
+                              "e.g. [2.0, 8.9].")
+        return tuple(float(t) for t in items)
     if kind == "optional_name":
         return "" if value == "" else _check_value(where, value, _name())
     if kind == "name":
@@ -560,7 +582,7 @@ def _toml_value(v: Any) -> str:
         return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, list):
+    if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise ConfigError(f"cannot write {v!r} as TOML")
 

@@ -233,6 +233,8 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
         "rest_min_steps": max(1, round(fid.rest_min_s / dt)),
         "rest_checks": max(1, round((fid.rest_max_s - fid.rest_min_s) / (check_steps * dt))),
         "rest_vrms": fid.rest_vrms_m_s,
+        "rest_checkpoints": [{"index": i, "after_lift_s": t, "steps": max(1, round(t / dt))}
+                             for i, t in enumerate(fid.rest_checkpoints_s, start=1)],
         "vtk": fid.vtk,
         "movie": "yes" if fid.movie else "no",
         "frame_steps": max(1, round(fid.frame_interval_s / dt)),

@@ -41,7 +41,7 @@ MAX_STEPS = 6
 RECORD_NAME = "density.json"
 # fidelity fields that act only after the strike-off (or only on measurement): a change to
 # them leaves the fill, and so the matched density, as it was
-AFTER_FILL = ("rest_min_s", "rest_max_s", "resettle_s", "n_sectors", "n_views", "timeout_s", "name")
+AFTER_FILL = ("rest_min_s", "rest_max_s", "rest_checkpoints_s", "resettle_s", "n_sectors", "n_views", "timeout_s", "name")
 
 
 @dataclass(frozen=True)

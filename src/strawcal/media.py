@@ -44,6 +44,14 @@ def _phase_steps(phases: dict[str, dict[str, Any]]) -> dict[str, int]:
     return {k: int(v["step"]) for k, v in phases.items() if str(v.get("step", "")).isdigit()}
 
 
+def _state_step(steps: dict[str, int], tag: str) -> int | None:
+    """The step of a state dump: the fill, or the final pile (where the rest criterion stopped,
+    which is the run's end unless rest checkpoints follow it)."""
+    if tag == "filled":
+        return steps.get("filled")
+    return steps.get("rest", steps.get("done"))
+
+
 def _tagged(post: Path, prefix: str, suffix: str, steps: dict[str, int]) -> dict[int, Path]:
     """{step: file} of ``<prefix>_<step|filled|final><suffix>`` in ``post``; the states
     (filled, final) win over a series frame at the same step."""
@@ -52,7 +60,7 @@ def _tagged(post: Path, prefix: str, suffix: str, steps: dict[str, int]) -> dict
         tag = f.name[len(prefix) + 1:-len(suffix)]
         if tag.isdigit():
             series[int(tag)] = f
-        elif tag in ("filled", "final") and (step := steps.get("done" if tag == "final" else "filled")) is not None:
+        elif tag in ("filled", "final") and (step := _state_step(steps, tag)) is not None:
             states[step] = f
     return {**series, **states}
 

@@ -63,6 +63,8 @@ class RunResult:
     bulk: dict[str, Any] = field(default_factory=dict)
     # what the run leaves to look at (strawcal.media): ParaView collection, movie, their cost
     media: dict[str, Any] = field(default_factory=dict)
+    # the pile again at the fidelity's rest_checkpoints_s, after the rest criterion stopped
+    rest_checkpoints: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return json_safe(asdict(self))
@@ -81,6 +83,7 @@ RUN_README = """# strawcal run {run_id}
 | `straw_*.multisphere`, `tube.stl` | the particle templates and the lifted cylinder it reads |
 | `log.liggghts`, `stdout.txt` | the LIGGGHTS log and its console output |
 | `filled.dump`, `final.dump` | positions after filling and of the final pile (`id type x y z radius`) |
+| `rest_*.dump` | only with the fidelity option `rest_checkpoints_s`: the pile again at those times after the lift |
 | `packing.restart` | only when the run starts from a shared packing: that packing's restart file |
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
 | `post/repose.pvd` | open in ParaView: the spheres (part 0) and the cylinder (part 1) as one time series; the `.vtp`/`.vtm` files it lists are LIGGGHTS' `dump custom/vtk` and `dump mesh/vtm` (fidelity option `vtk`) |
@@ -197,6 +200,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
             _weigh_fill(result, out, ctx, config.straw.density_kg_m3)
             if spec.phase != "pack":
                 _measure(result, out, ctx, fid, render_views, config.campaign.angle_method)
+                _measure_checkpoints(result, out, ctx, fid, render_views)
         except StrawcalError as exc:
             result.status, result.reason = "failed", f"measurement failed: {exc}"
     if "done" in outcome.phases and spec.phase != "pack":
@@ -268,3 +272,33 @@ def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_view
         result.angle_method = "profile"
     else:
         result.status, result.reason = "failed", "no flank could be fitted in any sector or view"
+
+
+def _measure_checkpoints(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool) -> None:
+    """Measure the pile at each rest checkpoint (``rest_K.dump``) as ``_measure`` measures the
+    final pile: the image angle of the same views (no pictures kept) and the profile angle."""
+    lifted = result.phases.get("lifted", {}).get("step")
+    dt = ctx["timestep"]
+    for cp in ctx["rest_checkpoints"]:
+        k = cp["index"]
+        line = result.phases.get(f"checkpoint{k}", {})
+        entry: dict[str, Any] = {"index": k, "after_lift_s": cp["after_lift_s"]}
+        if str(line.get("step", "")).isdigit():
+            step = int(line["step"])
+            entry.update(step=step, time_s=step * dt, vrms=float(line.get("vrms", "nan")))
+            if str(lifted).isdigit():
+                entry["rest_s"] = (step - int(lifted)) * dt
+        dump = out / f"rest_{k}.dump"
+        snap = read_dump(dump) if dump.is_file() else None
+        if snap is None or len(snap) == 0:
+            entry["error"] = f"{dump.name} is missing or empty"
+            result.rest_checkpoints.append(entry)
+            continue
+        prof = profile_angle(snap["x"], snap["y"], snap["z"], snap["radius"], n_sectors=fid.n_sectors)
+        entry["profile_angle_deg"] = prof.angle_deg if math.isfinite(prof.angle_deg) else None
+        if render_views:
+            from .render import measure_views
+            image = measure_views(snap, None, n_views=fid.n_views)
+            entry.update(image_angle_deg=image.get("angle_deg"), image_sd_deg=image.get("sd_deg"),
+                         image=image)
+        result.rest_checkpoints.append(entry)
