@@ -576,8 +576,10 @@ def campaign(opts):
             report, verified = res.report, res.verify
     click.echo(f"report: {report} (and report.html)")
     if verified is not None and verified.mean_angle_deg is not None:
-        click.echo(f"verdict: {verified.verdict}; store the calibrated set with its verdict: "
-                   f"strawcal materials add --from-campaign {c.folder}")
+        from strawcal.verdict import set_label
+        click.echo(f"verdict: {verified.verdict}; " + (
+            f"store the calibrated set with its verdict: strawcal materials add --from-campaign {c.folder}"
+            if set_label(verified.verdict) == "calibrated" else "a rejected set is a candidate, not a calibration"))
 
 
 @main.command()
@@ -637,11 +639,9 @@ def calibrate(opts):
 
 def _echo_intervals(verdict: str, intervals: dict, cfg) -> None:
     """The calibrated values with their intervals; a rejected verification's are a candidate only."""
-    from strawcal.verdict import intervals_text
-    if not intervals:
-        return
-    label = "calibrated" if verdict in ("verified", "consistent") else f"candidate, not calibrated ({verdict})"
-    click.echo(f"{label}: " + intervals_text(intervals, {f.name: f.unit for f in cfg.space.factors}))
+    from strawcal.verdict import intervals_text, set_label
+    if intervals:
+        click.echo(f"{set_label(verdict)}: " + intervals_text(intervals, {f.name: f.unit for f in cfg.space.factors}))
 
 
 def _calibrate_mfbo(opts):

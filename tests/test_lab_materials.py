@@ -115,7 +115,7 @@ def test_database_seed_add_export_and_round_trip_in_liggghts(tmp_path, liggghts)
     assert "ERROR" not in (tmp_path / "log.check").read_text()
 
 
-def _fake_campaign(tmp_path):
+def _fake_campaign(tmp_path, verdict="consistent"):
     camp = tmp_path / "camp"
     run = camp / "runs" / "abc"
     run.mkdir(parents=True)
@@ -131,8 +131,18 @@ def _fake_campaign(tmp_path):
     VerifySummary(source=str(camp / "ccd"), model="rsm", parameters={"jkr_surface_energy": 0.03},
                   seeds=[1], target_angle_deg=42.3, predicted_angle_deg=42.3,
                   runs=[VerifyRun(1, RunStatus.OK, 42.1, "", str(run))], n_ok=1, mean_angle_deg=42.1,
-                  sd_angle_deg=0.5, relative_error_percent=0.47).write(camp / "verify")
+                  sd_angle_deg=0.5, relative_error_percent=0.47, verdict=verdict).write(camp / "verify")
     return camp
+
+
+def test_a_rejected_verification_is_not_stored_as_a_calibration(tmp_path):
+    db = tmp_path / "m.sqlite"
+    r = CliRunner().invoke(main, ["materials", "add", "--from-campaign", str(_fake_campaign(tmp_path, "rejected")),
+                                  "--db", str(db)])
+    assert r.exit_code == 2, r.output
+    assert "the verification rejected this parameter set (42.10 deg over 1 seeds" in r.output
+    assert "not stored" in r.output and "Traceback" not in r.output
+    assert MaterialDB(db).show("wheat_straw")["parameter_sets"] == []
 
 
 def test_bad_databases_change_nothing(tmp_path):

@@ -21,6 +21,7 @@ from .cohesion import CONVERSION_TEXT
 from .config import Config, default_config_text, load_config, parse_config
 from .deck import contact_matrices
 from .errors import InputError
+from .verdict import set_label
 
 ENV_DB = "STRAWCAL_DB"
 SCHEMA = """
@@ -164,6 +165,13 @@ class MaterialDB:
         v = VerifySummary.read(d / "verify")
         if v.mean_angle_deg is None:
             raise InputError(f"{d / 'verify'}: no verification run gave an angle; nothing to store")
+        if set_label(v.verdict) != "calibrated":
+            ci = f", 95 % CI {v.ci95_deg[0]:.2f}-{v.ci95_deg[1]:.2f} deg" if v.ci95_deg else ""
+            raise InputError(f"{d / 'verify'}: the verification {v.verdict} this parameter set "
+                             f"({v.mean_angle_deg:.2f} deg over {v.n_ok} seeds{ci}, target "
+                             f"{v.target_angle_deg:g} deg): a candidate that misses its target is not a "
+                             "calibration, so it is not stored. Calibrate further (or widen the ranges) "
+                             "and verify again.")
         ok = [r for r in v.runs if r.status == RunStatus.OK and r.run_dir]
         result_file = Path(ok[0].run_dir) / "result.json" if ok else None
         try:

@@ -37,7 +37,7 @@ from .stages.artifacts import (
 )
 from .stages.replicates import replication_text
 from .store import atomic_write_text
-from .verdict import Verdict, intervals_text
+from .verdict import Verdict, intervals_text, set_label
 
 STAGES: tuple[tuple[str, str, type[StageSummary]], ...] = (
     ("pb", "Plackett-Burman screening", PBSummary),
@@ -386,7 +386,7 @@ def _result(d: Path, config: Config, found: dict[str, StageSummary]) -> Section:
     for c in cals:
         sec.key(f"{c.label[0].upper() + c.label[1:]}: {Verdict(**c.equivalence).sentence()}.")
     best = cals[0]
-    rejected = best.equivalence.get("verdict") == "rejected"
+    rejected = set_label(best.equivalence.get("verdict", "")) != "calibrated"
     units = _units(config)
     rows = []
     for f in config.space.factors:

@@ -190,6 +190,16 @@ def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: f
     return float((stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se)
 
 
+def set_label(verdict: str) -> str:
+    """What a verification makes of its parameter set: a calibration when the target is inside
+    its interval (verified or consistent), else a candidate only.
+
+    >>> set_label("consistent"), set_label("rejected")
+    ('calibrated', 'candidate, not calibrated (rejected)')
+    """
+    return "calibrated" if verdict in ("verified", "consistent") else f"candidate, not calibrated ({verdict})"
+
+
 def intervals_text(intervals: dict[str, dict], units: dict[str, str] | None = None) -> str:
     """``G = 0.080 [0.066, 0.094] J/m2, ...`` (a ``>`` or ``<`` marks an interval that runs
     to the end of the searched range).
