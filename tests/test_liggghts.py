@@ -195,13 +195,14 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
         res = json.loads(f.read_text())
         (cp,) = res["rest_checkpoints"]
         lifted, rested = (int(res["phases"][k]["step"]) for k in ("lifted", "rest"))
-        assert cp["step"] > rested and cp["rest_s"] == pytest.approx(0.5, abs=1e-6)
+        dt = res["simulated_time_s"] / cp["step"]
+        assert cp["step"] > rested and cp["rest_s"] == pytest.approx(0.5, abs=dt)  # to the nearest step
         assert cp["image_angle_deg"] is not None and cp["profile_angle_deg"] is not None
         assert (f.parent / "rest_1.dump").is_file() and int(res["phases"]["done"]["step"]) == cp["step"]
         # ParaView shows the final pile where the criterion stopped, not at the checkpoint
         import xml.etree.ElementTree as ET
         last = max(float(d.get("timestep")) for d in ET.parse(f.parent / "post" / "repose.pvd").iter("DataSet"))
-        assert last == pytest.approx(rested * res["simulated_time_s"] / cp["step"], rel=1e-6)
+        assert last == pytest.approx(rested * dt, rel=1e-6)
 
 
 def _liggghts_under(folder):
