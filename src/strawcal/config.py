@@ -226,8 +226,10 @@ class Fidelity:
     OUTPUT_FIELDS = ("vtk", "movie", "frame_interval_s")
 
     def physics(self) -> dict[str, Any]:
-        """The fields that shape a run's result (what its id hashes)."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k not in self.OUTPUT_FIELDS}
+        """The fields that shape a run's result (what its id hashes). No rest checkpoints is
+        left out, as before the option existed, so that a run without them keeps its id."""
+        return {k: v for k, v in dataclasses.asdict(self).items()
+                if k not in self.OUTPUT_FIELDS and not (k == "rest_checkpoints_s" and not v)}
 
     @property
     def effective_cohesion_scale(self) -> float:
