@@ -172,6 +172,11 @@ def main():
                 d = [c[key] - r[method]["angle_deg"] for r, c in cps
                      if c.get(key) is not None and r[method].get("angle_deg") is not None]
                 print(f"   {label:>22}, {method:>7}: {fmt(got)}; minus the criterion's, same pile: {fmt_ci(d)}")
+        print("   per seed, image angle (deg) at the criterion, then at each checkpoint:")
+        for r in ok:
+            steps = " -> ".join("-" if c.get("image_angle_deg") is None else f"{c['image_angle_deg']:.2f}"
+                                for c in r.get("rest_checkpoints") or [])
+            print(f"     seed {r['seed']}: {r['image']['angle_deg']:.2f} -> {steps}")
     print(f"\n{time.perf_counter() - t0:.0f} s for the study (finished runs are reused)")
 
 
