@@ -79,9 +79,12 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # defaults (3.2 deg, n = 4) a half-width of 2 deg takes about 13 verification runs (494 cost
 # units at 38 a run); at G = 0.17 the sd was larger (README), and 700 buys at most 14. A
 # resumed campaign must be given the same MF_ARGS (the budget shapes the choices near the end).
-# Measured (README, 2026-12-17): with G alone 42.3 deg is out of reach at standard (the heaps
-# stay at 33-35 deg; above G = 0.17 the column partly stands), so this campaign ends REJECTED
-# and its summary's out_of_range says which bound to widen; its report is still written.
+# Measured (README, 2026-12-17): with G alone 42.3 deg lies above what standard reaches in
+# G <= 0.20 (own fills at 0.20: 37.1 and 41.4 deg; the co-kriging's 95 % band tops out at
+# 41.2 deg), so this campaign stops with out_of_range in its summary, naming the bound to
+# widen; its report is still written. A wider G, as a campaign of its own (not run yet):
+#   printf '[parameters.jkr_surface_energy]\nhigh = 0.26\n' > wide.toml
+#   make standard CONFIG=wide.toml CAMPAIGN=wide MF_ARGS="--budget 1000 --factors G"
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
