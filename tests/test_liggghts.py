@@ -191,10 +191,14 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
         assert needle in out, needle
     # one run per seed: the run stops at its criterion (its angle), then rests on to the
     # checkpoint and measures the pile again there
+    from strawcal.config import load_config
+    from strawcal.simulate import simulate
+    by_seed = {}
     for f in (tmp_path / "n" / "tiny" / "runs").glob("*/result.json"):
         res = json.loads(f.read_text())
+        by_seed[res["seed"]] = res
         (cp,) = res["rest_checkpoints"]
-        lifted, rested = (int(res["phases"][k]["step"]) for k in ("lifted", "rest"))
+        rested = int(res["phases"]["rest"]["step"])
         dt = res["simulated_time_s"] / cp["step"]
         assert cp["step"] > rested and cp["rest_s"] == pytest.approx(0.5, abs=dt)  # to the nearest step
         assert cp["image_angle_deg"] is not None and cp["profile_angle_deg"] is not None
@@ -203,6 +207,11 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
         import xml.etree.ElementTree as ET
         last = max(float(d.get("timestep")) for d in ET.parse(f.parent / "post" / "repose.pvd").iter("DataSet"))
         assert last == pytest.approx(rested * dt, rel=1e-6)
+    # the run's own angle is the one a run without checkpoints gets: LIGGGHTS is deterministic
+    plain = simulate(load_config(), {}, seed=1, fidelity="tiny", out_dir=tmp_path / "plain",
+                     density_cache=tmp_path / "density")
+    assert plain.rest_checkpoints == [] and plain.angle_deg == by_seed[1]["angle_deg"]
+    assert plain.phases["rest"] == by_seed[1]["phases"]["rest"]
 
 
 def _liggghts_under(folder):
