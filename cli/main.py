@@ -229,8 +229,9 @@ def simulate(opts):
             f"particles ({res.density_mode}), " if res.bulk_density_kg_m3 is not None else "")
     click.echo(f"{res.status}: {angle}; {bulk}{res.n_particles or 0} spheres, "
                f"{res.wall_time_s or 0:.1f} s wall; results in {out}/result.json", err=as_json)
+    if res.reason:  # an ok run's reason is a note (a timeout while it rested on, say)
+        click.echo(f"{'note' if res.status == 'ok' else 'reason'}: {res.reason}", err=True)
     if res.status != "ok":
-        click.echo(f"reason: {res.reason}", err=True)
         sys.exit(0 if res.status == "standing" else 3)
 
 

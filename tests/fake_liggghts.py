@@ -3,11 +3,13 @@
 Invoked as ``fake_liggghts.py -in in.repose -log log.liggghts ...`` in a run directory, like
 the real binary. ``$FAKE_LIGGGHTS_PLAN`` is a JSON object {"call number": behaviour} (calls
 counted from 1 in ``$FAKE_LIGGGHTS_STATE``, which also logs "number run-directory" per call);
-behaviours: ``ok`` (default), ``crash``, ``hang``, ``garbage``, ``blowup``. An ``ok`` call
+behaviours: ``ok`` (default), ``crash``, ``hang``, ``garbage``, ``blowup``, ``rest-hang``. An ``ok`` call
 writes what the deck would: phase lines in the log, ``filled.dump`` (a column in the
 cylinder), for a packing deck (``write_restart``) a stand-in ``packing.restart`` and nothing
 more, else ``final.dump`` (a cone whose angle rises with the deck's straw-straw rolling
-friction and surface energy), after sleeping ``$FAKE_LIGGGHTS_SLEEP`` seconds.
+friction and surface energy), after sleeping ``$FAKE_LIGGGHTS_SLEEP`` seconds. ``rest-hang``
+writes that too, then the first rest checkpoint of the deck (``rest_1.dump``) and hangs in the
+second, as a run cut off by its timeout while it rests on.
 """
 
 import fcntl
@@ -40,7 +42,7 @@ def dump(path: Path, xyz: np.ndarray, radius: float) -> None:
                     f"ITEM: ATOMS id type x y z radius\n{rows}\n")
 
 
-def pile(deck: str, log: Path) -> None:
+def pile(deck: str, log: Path, rest_hang: bool = False) -> None:
     seed = int(re.search(r"seed (\d+)", deck).group(1))
     rng = np.random.default_rng(seed)
     r, rc, h = 1e-3, 0.0225, 0.045
@@ -66,10 +68,17 @@ def pile(deck: str, log: Path) -> None:
                        "STRAWCAL phase=filled step=200 top=0.04\nSTRAWCAL phase=done step=200\n")
         return
     dump(Path("final.dump"), cone, r)
-    log.write_text("".join(f"STRAWCAL phase={p} step={k} vrms=0.001 top=0.04\n" for k, p in
-                           ((100, "settled"), (200, "filled"), (500, "lifted")))
-                   + "STRAWCAL phase=rest reached=yes step=1000 vrms=0.001 top=0.03\n"
-                   + "STRAWCAL phase=done step=1000\n")
+    head = ("".join(f"STRAWCAL phase={p} step={k} vrms=0.001 top=0.04\n" for k, p in
+                    ((100, "settled"), (200, "filled"), (500, "lifted")))
+            + "STRAWCAL phase=rest reached=yes step=1000 vrms=0.001 top=0.03\n")
+    if not rest_hang:
+        log.write_text(head + "STRAWCAL phase=done step=1000\n")
+        return
+    first = re.search(r"^variable\s+cp1 equal \$\{lifted\}\+(\d+)$", deck, flags=re.M)
+    dump(Path("rest_1.dump"), cone, r)
+    log.write_text(head + f"STRAWCAL phase=checkpoint1 step={500 + int(first.group(1))} vrms=1e-6 top=0.03\n")
+    Path("rest_2.dump").write_text("ITEM: TIMESTEP\n")  # being written when the run is killed
+    time.sleep(3600)
 
 
 def main() -> int:
@@ -90,7 +99,7 @@ def main() -> int:
         log.write_text("STRAWCAL phase=settled step=100 vrms=nan top=0.1\n")
         return 0
     time.sleep(float(os.environ.get("FAKE_LIGGGHTS_SLEEP", "0")))
-    pile(deck, log)
+    pile(deck, log, rest_hang=behaviour == "rest-hang")
     return 0
 
 

@@ -335,6 +335,28 @@ def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tm
     assert all((tmp_path / "c" / "runs" / r["run_id"] / "packing.restart").is_file() for r in retry)
 
 
+
+def test_a_timeout_while_resting_on_keeps_the_run_and_the_checkpoints_it_reached(tmp_path, monkeypatch):
+    """LIGGGHTS is killed for its timeout after the rest criterion stopped the run, while it
+    rests on to its second checkpoint: the run keeps its own angle and the first checkpoint,
+    and says that the second was not reached and why (its half-written dump is not read)."""
+    from strawcal.config import load_config
+
+    _use_fake_liggghts(tmp_path, monkeypatch)
+    monkeypatch.setenv("FAKE_LIGGGHTS_PLAN", json.dumps({"1": "rest-hang"}))
+    cfg = load_config(overrides={"material.straw.density_mode": "particle",
+                                 "fidelity.tiny.rest_checkpoints_s": [0.5, 2.0],
+                                 "fidelity.tiny.timeout_s": 3})
+    (r,) = Evaluator(cfg, tmp_path / "c", fidelity="tiny", jobs=1, shared_packings=False).evaluate(
+        [{"G": 0.05}], [1], "t")
+    assert r["status"] == "ok" and r["angle_deg"] > 10
+    assert "timeout" in r["reason"] and "resting on to the checkpoints" in r["reason"]
+    first, second = r["rest_checkpoints"]
+    assert first["image_angle_deg"] == pytest.approx(r["angle_deg"])  # the fake's pile does not move
+    assert first["after_lift_s"] == 0.5 and "error" not in first
+    assert second["error"].startswith("not reached: LIGGGHTS ran past the 3 s timeout")
+    assert r["simulated_time_s"] == pytest.approx(first["time_s"])
+
 def test_one_significant_factor_still_gives_a_response_surface(config, tmp_path):
     """PB finds G alone: steepest ascent takes the next largest effect too, so the CCD has the
     two factors a response surface needs (and says why)."""

@@ -46,7 +46,10 @@ def read_dump(path: str | Path) -> Snapshot:
     if len(rows) != n:
         raise InputError(f"{str(path)!r}: header says {n} atoms but {len(rows)} rows follow"
                          " (truncated dump)")
-    data = np.loadtxt(rows, ndmin=2) if n else np.zeros((0, len(names)))
+    try:
+        data = np.loadtxt(rows, ndmin=2) if n else np.zeros((0, len(names)))
+    except ValueError as exc:  # a row cut short or garbled, e.g. by a kill while writing
+        raise InputError(f"{str(path)!r}: unreadable atom rows ({exc})") from None
     if data.shape[1] != len(names):
         raise InputError(f"{str(path)!r}: {data.shape[1]} values per row for {len(names)} columns")
     cols = {name: data[:, j] for j, name in enumerate(names)}

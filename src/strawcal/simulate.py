@@ -193,9 +193,16 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     result.wall_time_s = outcome.wall_time_s
     result.log_path = outcome.log_path
     result.phases = outcome.phases
-    if "done" in outcome.phases:
-        result.simulated_time_s = int(outcome.phases["done"].get("step", 0)) * ctx["timestep"]
-    if outcome.status == "ok":
+    last = next((outcome.phases[k] for k in ("done", *(f"checkpoint{cp['index']}" for cp in
+                                                       reversed(ctx["rest_checkpoints"])))
+                 if k in outcome.phases), None)
+    if last is not None and str(last.get("step", "")).isdigit():
+        result.simulated_time_s = int(last["step"]) * ctx["timestep"]
+    if _timed_out_resting_on(outcome, ctx):
+        # the run's own pile (the rest criterion's, final.dump) is whole: keep it and the
+        # checkpoints reached, and say which were cut off
+        result.status, result.reason = "ok", f"{outcome.reason} while resting on to the checkpoints"
+    if result.status == "ok":
         try:
             _weigh_fill(result, out, ctx, config.straw.density_kg_m3)
             if spec.phase != "pack":
@@ -274,6 +281,14 @@ def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_view
         result.status, result.reason = "failed", "no flank could be fitted in any sector or view"
 
 
+def _timed_out_resting_on(outcome, ctx: dict[str, Any]) -> bool:
+    """True when LIGGGHTS was killed for its timeout after the rest criterion had stopped the
+    run, i.e. while it rested on to the rest checkpoints (``final.dump`` is written by then,
+    or is being written: ``read_dump`` refuses a truncated one)."""
+    return (outcome.status == "timeout" and bool(ctx["rest_checkpoints"]) and "rest" in outcome.phases
+            and ctx.get("phase") != "pack")
+
+
 def _measure_checkpoints(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool) -> None:
     """Measure the pile at each rest checkpoint (``rest_K.dump``) as ``_measure`` measures the
     final pile: the image angle of the same views (no pictures kept) and the profile angle."""
@@ -288,6 +303,10 @@ def _measure_checkpoints(result: RunResult, out: Path, ctx: dict[str, Any], fid,
             entry.update(step=step, time_s=step * dt, vrms=float(line.get("vrms", "nan")))
             if str(lifted).isdigit():
                 entry["rest_s"] = (step - int(lifted)) * dt
+        elif "done" not in result.phases:  # cut off before it: its dump may be half written
+            entry["error"] = f"not reached: {result.reason or 'the run stopped'}"
+            result.rest_checkpoints.append(entry)
+            continue
         dump = out / f"rest_{k}.dump"
         snap = read_dump(dump) if dump.is_file() else None
         if snap is None or len(snap) == 0:
