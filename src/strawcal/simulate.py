@@ -194,11 +194,12 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     result.log_path = outcome.log_path
     result.phases = outcome.phases
     last = next((outcome.phases[k] for k in ("done", *(f"checkpoint{cp['index']}" for cp in
-                                                       reversed(ctx["rest_checkpoints"])))
-                 if k in outcome.phases), None)
+                                                       reversed(ctx["rest_checkpoints"])), "rest")
+                 if k in outcome.phases), None)  # the last phase it reached
     if last is not None and str(last.get("step", "")).isdigit():
         result.simulated_time_s = int(last["step"]) * ctx["timestep"]
-    if _timed_out_resting_on(outcome, ctx):
+    rested = _timed_out_resting_on(outcome, ctx)
+    if rested:
         # the run's own pile (the rest criterion's, final.dump) is whole: keep it and the
         # checkpoints reached, and say which were cut off
         result.status, result.reason = "ok", f"{outcome.reason} while resting on to the checkpoints"
@@ -210,7 +211,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
                 _measure_checkpoints(result, out, ctx, fid, render_views)
         except StrawcalError as exc:
             result.status, result.reason = "failed", f"measurement failed: {exc}"
-    if "done" in outcome.phases and spec.phase != "pack":
+    if ("done" in outcome.phases or rested) and spec.phase != "pack":
         from .media import run_media
         result.media = run_media(out, ctx, outcome.phases)
     if result.status != "ok" and not result.reason:
