@@ -148,8 +148,9 @@ def main():
 
     # 3. rest time, from the checkpoints of the same runs
     if variants and ok:
-        def at(r, phase):
-            return int(r["phases"][phase]["step"]) * float(r["simulated_time_s"]) / int(r["phases"]["done"]["step"])
+        def at(r, phase):  # simulated_time_s is the time of the last phase the run reached
+            last = max(int(p["step"]) for p in r["phases"].values() if str(p.get("step", "")).isdigit())
+            return int(r["phases"][phase]["step"]) * float(r["simulated_time_s"]) / last
         t_lift = [at(r, "lifted") for r in ok]
         t_stop = [at(r, "rest") for r in ok]
         v_end = [float(r["phases"]["rest"]["vrms"]) for r in ok]
