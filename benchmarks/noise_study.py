@@ -72,12 +72,13 @@ def synthetic_cone(angle_deg: float, base_radius: float, r: float, rng) -> Snaps
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--fidelity", default="tiny")
-    ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--fidelity", default="tiny", help="fidelity of the runs (tiny, quick, standard)")
+    ap.add_argument("--seeds", type=int, default=5, help="seeds 1..N, one run each at the defaults")
+    ap.add_argument("--jobs", type=int, default=2, help="runs at a time")
     ap.add_argument("--rest", default="2,9.5",
                     help="rest checkpoints in s after the lift ('' for none), e.g. 2,9.5")
-    ap.add_argument("--out", default="runs/bench_noise")
+    ap.add_argument("--out", default="runs/bench_noise",
+                    help="store; <out>/<fidelity> keeps the runs, and a rerun reuses the finished ones")
     a = ap.parse_args()
     try:
         variants = sorted(float(v) for v in a.rest.split(",") if v.strip())
