@@ -646,11 +646,8 @@ def _echo_intervals(verdict: str, intervals: dict, cfg) -> None:
 
 
 def _calibrate_mfbo(opts):
-    from strawcal_cli.progress import printer
-
-    from strawcal.campaign import Evaluator
     from strawcal.stages.artifacts import PBSummary, out_of_range_sentence
-    from strawcal.stages.mfbo import default_costs, run_mfbo
+    from strawcal.stages.mfbo import default_costs, mfbo_evaluators, run_mfbo
     from strawcal.stages.pb import screened_space
     from strawcal.stages.tables import parse_factors
     from strawcal.verdict import Verdict
@@ -680,13 +677,7 @@ def _calibrate_mfbo(opts):
         raise ConfigError(f"--costs must give each of {', '.join(fids)} a cost")
     budget = opts["budget"] or 20 * costs[fids[1]]
     with ctx as c:
-        ev = c.evaluator
-        evs = {f: Evaluator(cfg, c.folder, fidelity=f, jobs=ev.jobs, executor=ev.executor_kind,
-                            scheduler=ev.scheduler, backend=ev.backend, retry_failed=ev.retry_failed,
-                            progress=printer(opts["quiet"]), log=log,
-                            # every mfbo run has a seed of its own, so a shared packing would be
-                            # filled for one run only: a run that fills its own skips the re-settle
-                            shared_packings=False) for f in fids}
+        evs = mfbo_evaluators(c.evaluator, fids)
         space = cfg.space
         factors = parse_factors(opts["factors"])
         if PBSummary.exists(c.folder / "pb"):

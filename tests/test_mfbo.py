@@ -10,7 +10,7 @@ from strawcal_cli.main import main
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
 from strawcal.stages.artifacts import out_of_range_sentence
-from strawcal.stages.mfbo import EDGE_RADIUS, CoKriging, run_mfbo
+from strawcal.stages.mfbo import EDGE_RADIUS, CoKriging, mfbo_evaluators, run_mfbo
 
 MF = "python:tests.backends:two_fidelity"
 
@@ -74,6 +74,16 @@ def test_mfbo_stops_and_names_the_bound_when_the_target_lies_outside_the_range(t
     assert edge["G"].iloc[-1] == pytest.approx(o["parameters"]["jkr_surface_energy"], abs=EDGE_RADIUS * 0.01)
     assert s.cost_used < 500  # it stopped instead of spending the budget
     assert "lies above what standard reaches" in out_of_range_sentence(o, 42.3, "standard")
+
+
+def test_mfbo_evaluators_keep_the_campaigns_settings_and_fill_each_run_its_own(tmp_path):
+    ev = Evaluator(load_config(), tmp_path / "c", fidelity="tiny", jobs=3, retry_failed=True)
+    assert ev.shared_packings  # the config's default
+    evs = mfbo_evaluators(ev, ["quick", "standard"])
+    assert list(evs) == ["quick", "standard"]
+    for f, e in evs.items():
+        assert (e.fidelity, e.shared_packings, e.jobs, e.retry_failed) == (f, False, 3, True)
+        assert e.campaign_dir == ev.campaign_dir and e.backend == ev.backend and e.density is None
 
 
 def test_calibrate_mfbo_cli(tmp_path, monkeypatch):

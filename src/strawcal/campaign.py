@@ -164,6 +164,15 @@ class Evaluator:
         if backend != "liggghts":
             load_backend(backend)
 
+    def at_fidelity(self, fidelity: str, *, shared_packings: bool | None = None) -> Evaluator:
+        """An evaluator with this one's store, executor, backend and settings at ``fidelity``
+        (its own density match), with shared packings as given (default: this one's)."""
+        return Evaluator(self.base_config, self.campaign_dir, fidelity=fidelity, jobs=self.jobs,
+                         executor=self.executor_kind, scheduler=self.scheduler, backend=self.backend,
+                         retry_failed=self.retry_failed, progress=self.progress,
+                         render_views=self.render_views, log=self.log,
+                         shared_packings=self.shared_packings if shared_packings is None else shared_packings)
+
     def resolve_density(self) -> Config:
         """The config with the particle density of its density mode at this fidelity (fill-only
         runs on first use in a bulk-matched campaign; cached)."""

@@ -154,6 +154,15 @@ def _fit(x_low, y_low, x_high, y_high, two: bool, seed: int):
     return predict, noise_sd(gp), 1.0
 
 
+def mfbo_evaluators(evaluator: Evaluator, fidelities: list[str]) -> dict[str, Evaluator]:
+    """The evaluators ``run_mfbo`` takes, one per fidelity (cheap first), from the campaign's.
+
+    Every mfbo run has a seed of its own, so a shared packing would be filled for one run
+    only: each run fills its own, which also skips the packing's re-settle.
+    """
+    return {f: evaluator.at_fidelity(f, shared_packings=False) for f in fidelities}
+
+
 @atomic_stage
 def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *, factors: list[str],
              costs: dict[str, float], space: ParameterSpace | None = None, target: float | None = None,
