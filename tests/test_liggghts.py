@@ -25,6 +25,7 @@ def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
                 "wall_time_s", "angle_sd_deg"):
         assert key in res
     assert res["n_particles"] > 200 and res["simulated_time_s"] > 0.3
+    assert res["simulated_time_s"] == pytest.approx(int(res["phases"]["done"]["step"]) * res["timestep_s"])
     assert res["parameters"]["jkr_surface_energy"] == 0.015
     assert res["profile"]["n_valid_sectors"] >= 1
     assert res["image"]["n_flanks"] >= 4
@@ -199,7 +200,8 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
         by_seed[res["seed"]] = res
         (cp,) = res["rest_checkpoints"]
         rested = int(res["phases"]["rest"]["step"])
-        dt = res["simulated_time_s"] / cp["step"]
+        dt = res["timestep_s"]
+        assert res["simulated_time_s"] == pytest.approx(cp["step"] * dt)
         assert cp["step"] > rested and cp["rest_s"] == pytest.approx(0.5, abs=dt)  # to the nearest step
         assert cp["image_angle_deg"] is not None and cp["profile_angle_deg"] is not None
         assert (f.parent / "rest_1.dump").is_file() and int(res["phases"]["done"]["step"]) == cp["step"]

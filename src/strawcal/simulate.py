@@ -48,6 +48,7 @@ class RunResult:
     image: dict[str, Any] = field(default_factory=dict)
     n_particles: int | None = None
     simulated_time_s: float | None = None
+    timestep_s: float | None = None  # the deck's timestep (it follows the particle density)
     wall_time_s: float | None = None
     log_path: str = ""
     run_dir: str = ""
@@ -193,6 +194,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     result.wall_time_s = outcome.wall_time_s
     result.log_path = outcome.log_path
     result.phases = outcome.phases
+    result.timestep_s = ctx["timestep"]
     last = next((outcome.phases[k] for k in ("done", *(f"checkpoint{cp['index']}" for cp in
                                                        reversed(ctx["rest_checkpoints"])), "rest")
                  if k in outcome.phases), None)  # the last phase it reached
