@@ -73,7 +73,9 @@ def synthetic_cone(angle_deg: float, base_radius: float, r: float, rng) -> Snaps
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--fidelity", default="tiny", help="fidelity of the runs (tiny, quick, standard)")
-    ap.add_argument("--seeds", type=int, default=5, help="seeds 1..N, one run each at the defaults")
+    ap.add_argument("--seeds", type=int, default=5, help="number of seeds, one run each at the defaults")
+    ap.add_argument("--first-seed", type=int, default=1,
+                    help="the seeds are FIRST..FIRST+N-1 (to add seeds to a study in another session)")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time")
     ap.add_argument("--rest", default="2,9.5",
                     help="rest checkpoints in s after the lift ('' for none), e.g. 2,9.5")
@@ -95,7 +97,9 @@ def main():
     except ConfigError as exc:
         ap.error(f"--rest {a.rest!r}: {exc}")
     fid = cfg.fidelity(a.fidelity)
-    seeds = list(range(1, a.seeds + 1))
+    if a.seeds < 1 or a.first_seed < 1:
+        ap.error(f"--seeds {a.seeds} --first-seed {a.first_seed}: both must be at least 1")
+    seeds = list(range(a.first_seed, a.first_seed + a.seeds))
     t0 = time.perf_counter()
     ev = Evaluator(cfg, Path(a.out) / a.fidelity, fidelity=a.fidelity, jobs=a.jobs, log=print,
                    shared_packings=False)
@@ -149,9 +153,12 @@ def main():
 
     # 3. rest time, from the checkpoints of the same runs
     if variants and ok:
-        def at(r, phase):  # simulated_time_s is the time of the last phase the run reached
-            last = max(int(p["step"]) for p in r["phases"].values() if str(p.get("step", "")).isdigit())
-            return int(r["phases"][phase]["step"]) * float(r["simulated_time_s"]) / last
+        def at(r, phase):
+            dt = r.get("timestep_s")
+            if dt is None:  # a run from before timestep_s: simulated_time_s is its last phase's time
+                last = max(int(p["step"]) for p in r["phases"].values() if str(p.get("step", "")).isdigit())
+                dt = float(r["simulated_time_s"]) / last
+            return int(r["phases"][phase]["step"]) * float(dt)
         t_lift = [at(r, "lifted") for r in ok]
         t_stop = [at(r, "rest") for r in ok]
         v_end = [float(r["phases"]["rest"]["vrms"]) for r in ok]
