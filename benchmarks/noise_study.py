@@ -19,9 +19,21 @@ scatter of the angle into:
    study prints the total each checkpoint reached.
 
     python benchmarks/noise_study.py --fidelity quick --seeds 5 [--rest 2,9.5] [--jobs 2]
+
+A standard run rested to 10 s takes about 3 h on one core, longer than the runs folder
+lives on some machines. ``--records DIR`` keeps a small record of each finished run with
+rest checkpoints (``<fidelity>_seed<N>.json``: its angles, steps and rms velocities, no
+dumps) in a folder that can be committed, and part 3 adds the recorded runs of other seeds
+whose run id the current code gives too (the same deck, config and LIGGGHTS), so a study
+can grow by a seed or two per session:
+
+    python benchmarks/noise_study.py --fidelity standard --first-seed 4 --seeds 1 \
+        --rest 2,8.9 --records benchmarks/records
 """
 
 import argparse
+import datetime
+import json
 import math
 import statistics
 import time
@@ -31,11 +43,19 @@ import numpy as np
 import scipy.stats
 
 from strawcal.campaign import Evaluator
-from strawcal.config import load_config
+from strawcal.config import load_config, split_sets
 from strawcal.dump import Snapshot, read_dump
 from strawcal.errors import ConfigError
 from strawcal.geometric import cone_angle
 from strawcal.render import measure_views
+from strawcal.simulate import prepare_run
+from strawcal.store import atomic_write_json
+
+# what a record keeps of a run's result.json: enough for part 3, no dumps
+RECORD_KEYS = ("run_id", "seed", "fidelity", "status", "reason", "angle_deg", "angle_method", "phases",
+               "timestep_s", "simulated_time_s", "wall_time_s", "rest_checkpoints", "n_particles",
+               "bulk_density_kg_m3", "particle_density_kg_m3", "density_mode", "liggghts_version",
+               "strawcal_version")
 
 
 def sd(v):
@@ -53,6 +73,31 @@ def fmt_ci(v):
     h = scipy.stats.t.ppf(0.975, len(v) - 1) * sd(v) / math.sqrt(len(v))
     m = statistics.mean(v)
     return f"{fmt(v)}, 95 % CI {m - h:+.2f} to {m + h:+.2f}"
+
+
+def write_records(folder: Path, runs: list[dict]) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    today = datetime.date.today().isoformat()
+    for r in runs:
+        rec = {k: r.get(k) for k in RECORD_KEYS}
+        rec["image"] = {"angle_deg": r["image"].get("angle_deg")}
+        rec["profile"] = {"angle_deg": r["profile"].get("angle_deg")}
+        atomic_write_json(folder / f"{r['fidelity']}_seed{r['seed']}.json", {**rec, "recorded": today})
+
+
+def read_records(folder: Path, config, fidelity: str, skip_seeds: set[int]) -> list[dict]:
+    """The recorded runs of other seeds that the current code would run the same (same run id)."""
+    found = []
+    for f in sorted(folder.glob(f"{fidelity}_seed*.json")):
+        rec = json.loads(f.read_text())
+        if rec["seed"] in skip_seeds:
+            continue
+        now = prepare_run(config, {}, rec["seed"], fidelity)[1]
+        if now == rec["run_id"]:
+            found.append(rec)
+        else:
+            print(f"   not used: {f} (run {rec['run_id']}; the current code's run for seed {rec['seed']} is {now})")
+    return found
 
 
 def synthetic_cone(angle_deg: float, base_radius: float, r: float, rng) -> Snapshot:
@@ -79,6 +124,10 @@ def main():
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time")
     ap.add_argument("--rest", default="2,9.5",
                     help="rest checkpoints in s after the lift ('' for none), e.g. 2,9.5")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a dotted config key (repeatable), e.g. material.straw.density_kg_m3=118.34")
+    ap.add_argument("--records", default=None, type=Path,
+                    help="folder of run records: write the finished runs' there, add other seeds' to part 3")
     ap.add_argument("--out", default="runs/bench_noise",
                     help="store; <out>/<fidelity> keeps the runs, and a rerun reuses the finished ones")
     a = ap.parse_args()
@@ -86,16 +135,22 @@ def main():
         variants = sorted(float(v) for v in a.rest.split(",") if v.strip())
     except ValueError:
         ap.error(f"--rest {a.rest!r}: give times in seconds after the lift, separated by commas")
-    fid = load_config().fidelity(a.fidelity)
-    over = {}
+    try:
+        params, over = split_sets(a.sets)
+        fid = load_config(overrides=over).fidelity(a.fidelity)
+    except ConfigError as exc:
+        ap.error(str(exc))
+    if params:
+        ap.error(f"--set {', '.join(params)}: the study runs at the default contact parameters; "
+                 "change a dotted config key instead (parameters.NAME.default)")
     if variants:  # the checkpoints lengthen each run: let its time limit grow with them
-        over = {f"fidelity.{a.fidelity}.rest_checkpoints_s": variants,
-                f"fidelity.{a.fidelity}.timeout_s": round(max(fid.timeout_s, fid.timeout_s * (
+        over |= {f"fidelity.{a.fidelity}.rest_checkpoints_s": variants,
+                 f"fidelity.{a.fidelity}.timeout_s": round(max(fid.timeout_s, fid.timeout_s * (
                     1 + variants[-1]) / (1 + fid.rest_max_s)))}
     try:
         cfg = load_config(overrides=over)
     except ConfigError as exc:
-        ap.error(f"--rest {a.rest!r}: {exc}")
+        ap.error(f"--rest {a.rest!r} --set {' '.join(a.sets)}: {exc}")
     fid = cfg.fidelity(a.fidelity)
     if a.seeds < 1 or a.first_seed < 1:
         ap.error(f"--seeds {a.seeds} --first-seed {a.first_seed}: both must be at least 1")
@@ -151,7 +206,13 @@ def main():
     print(f"   bulk density of the fills {fmt(bulks)} kg/m3; failed/standing: "
           f"{len(base) - len(ok)} of {len(base)}")
 
-    # 3. rest time, from the checkpoints of the same runs
+    # 3. rest time, from the checkpoints of the same runs (and of recorded runs of other seeds)
+    if variants and a.records is not None:
+        write_records(a.records, [r for r in ok if r.get("rest_checkpoints")])
+        recorded = read_records(a.records, ev.config, a.fidelity, set(seeds))
+        print(f"\n   records in {a.records}: " + (f"the runs of seeds {', '.join(str(r['seed']) for r in recorded)}"
+                                                    " added to part 3" if recorded else "no run of another seed to add"))
+        ok = sorted(ok + recorded, key=lambda r: r["seed"])
     if variants and ok:
         def at(r, phase):
             dt = r.get("timestep_s")

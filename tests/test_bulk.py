@@ -91,3 +91,21 @@ def test_cone_fit_and_silhouettes_read_a_cone_of_known_slope():
     assert [v["azimuth_deg"] for v in turned["views"]] == [22.5, 67.5, 112.5, 157.5]
     cone = cone_angle(snap["x"], snap["y"], snap["z"], snap["radius"])
     assert cone.angle_deg == pytest.approx(40.0, abs=3.0) and cone.r2 > 0.9
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "G=0.1"], "runs at the default contact parameters"),
+    (["--set", "material.straw.density_mode=bulk"], "density_mode"),
+    (["--seeds", "0"], "both must be at least 1"),
+    (["--rest", "2,x"], "give times in seconds after the lift"),
+])
+def test_noise_study_refuses_bad_options_before_any_run(tmp_path, args, needle):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "noise_study.py"
+    r = subprocess.run([sys.executable, str(script), *args, "--out", str(tmp_path / "n")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and needle in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "n").exists()

@@ -182,7 +182,8 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     r = subprocess.run([sys.executable, str(root / "benchmarks" / "noise_study.py"), "--fidelity", "tiny",
-                        "--seeds", "2", "--rest", "0.5", "--out", str(tmp_path / "n")],
+                        "--seeds", "2", "--rest", "0.5", "--out", str(tmp_path / "n"),
+                        "--records", str(tmp_path / "rec")],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     out = r.stdout
@@ -214,6 +215,18 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
                      density_cache=tmp_path / "density")
     assert plain.rest_checkpoints == [] and plain.angle_deg == by_seed[1]["angle_deg"]
     assert plain.phases["rest"] == by_seed[1]["phases"]["rest"]
+    # the records let a later study add seeds: part 3 takes the recorded runs of other seeds
+    # whose run id the current code gives, and no other
+    rec = json.loads((tmp_path / "rec" / "tiny_seed2.json").read_text())
+    assert rec["run_id"] == by_seed[2]["run_id"] and rec["rest_checkpoints"] == by_seed[2]["rest_checkpoints"]
+    (tmp_path / "rec" / "tiny_seed2.json").write_text(json.dumps({**rec, "run_id": "0" * 16}))
+    r = subprocess.run([sys.executable, str(root / "benchmarks" / "noise_study.py"), "--fidelity", "tiny",
+                        "--first-seed", "3", "--seeds", "1", "--rest", "0.5", "--out", str(tmp_path / "n"),
+                        "--records", str(tmp_path / "rec")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "the runs of seeds 1 added to part 3" in r.stdout, r.stdout
+    assert "not used: " in r.stdout and "tiny_seed2.json" in r.stdout
+    assert "(n = 2)" in r.stdout.split("3. rest time")[1] and "seed 3:" in r.stdout
 
 
 def _liggghts_under(folder):
