@@ -345,3 +345,18 @@ def test_replicates_auto_sizes_a_screening_from_a_real_pilot(liggghts, tmp_path,
     assert (rep["power"] >= 0.8) or (rep["replicates"] == 2 and "max_replicates" in rep["note"])
     assert len(pd.read_csv(tmp_path / "runs/auto/pb/results.csv")) == 12 * rep["replicates"]
     assert f"replicates: {rep['replicates']} (auto; pilot noise sd {rep['noise_sd_deg']:.2f} deg" in r.output
+
+
+def test_jobs_throughput_benchmark_reads_the_step_rates_of_real_runs(liggghts):
+    import re
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "jobs_throughput.py"
+    r = subprocess.run([sys.executable, str(script), "--fidelity", "tiny", "--window", "4", "--repeat", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    alone, side = re.findall(r"^window 1, [12] at a time: (.+) steps/s a run$", r.stdout, re.M)
+    rates = [float(alone), *map(float, side.split(" and "))]
+    assert len(rates) == 3 and all(x > 100 for x in rates), r.stdout  # the same steps in each run
+    assert "throughput of two at a time against one" in r.stdout
