@@ -20,15 +20,15 @@ scatter of the angle into:
 
     python benchmarks/noise_study.py --fidelity quick --seeds 5 [--rest 2,9.5] [--jobs 2]
 
-A standard run rested to 10 s takes about 3 h on one core, longer than the runs folder
-lives on some machines. ``--records DIR`` keeps a small record of each finished run with
+A standard run rested to 10 s took 1.6 h alone on the 2-core build machine (2.85 h for two
+side by side), longer than the runs folder lives on some machines. ``--records DIR`` keeps a small record of each finished run with
 rest checkpoints (``<fidelity>_seed<N>.json``: its angles, steps and rms velocities, no
 dumps) in a folder that can be committed, and part 3 adds the recorded runs of other seeds
 whose run id the current code gives too (the same deck, config and LIGGGHTS), so a study
 can grow by a seed or two per session:
 
     python benchmarks/noise_study.py --fidelity standard --first-seed 4 --seeds 1 \
-        --rest 2,8.9 --records benchmarks/records
+        --rest 2,8.9 --records benchmarks/records   # and the --set the records were made with
 """
 
 import argparse
@@ -89,14 +89,19 @@ def read_records(folder: Path, config, fidelity: str, skip_seeds: set[int]) -> l
     """The recorded runs of other seeds that the current code would run the same (same run id)."""
     found = []
     for f in sorted(folder.glob(f"{fidelity}_seed*.json")):
-        rec = json.loads(f.read_text())
-        if rec["seed"] in skip_seeds:
+        try:
+            rec = json.loads(f.read_text())
+            seed, run_id = int(rec["seed"]), rec["run_id"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"   not used: {f} (not a run record: {exc})")
             continue
-        now = prepare_run(config, {}, rec["seed"], fidelity)[1]
-        if now == rec["run_id"]:
+        if seed in skip_seeds:
+            continue
+        now = prepare_run(config, {}, seed, fidelity)[1]
+        if now == run_id:
             found.append(rec)
         else:
-            print(f"   not used: {f} (run {rec['run_id']}; the current code's run for seed {rec['seed']} is {now})")
+            print(f"   not used: {f} (run {run_id}; the current code's run for seed {seed} is {now})")
     return found
 
 

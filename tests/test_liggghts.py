@@ -220,12 +220,14 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
     rec = json.loads((tmp_path / "rec" / "tiny_seed2.json").read_text())
     assert rec["run_id"] == by_seed[2]["run_id"] and rec["rest_checkpoints"] == by_seed[2]["rest_checkpoints"]
     (tmp_path / "rec" / "tiny_seed2.json").write_text(json.dumps({**rec, "run_id": "0" * 16}))
+    (tmp_path / "rec" / "tiny_seed9.json").write_text("{not json")
     r = subprocess.run([sys.executable, str(root / "benchmarks" / "noise_study.py"), "--fidelity", "tiny",
                         "--first-seed", "3", "--seeds", "1", "--rest", "0.5", "--out", str(tmp_path / "n"),
                         "--records", str(tmp_path / "rec")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "the runs of seeds 1 added to part 3" in r.stdout, r.stdout
     assert "not used: " in r.stdout and "tiny_seed2.json" in r.stdout
+    assert "tiny_seed9.json (not a run record" in r.stdout
     assert "(n = 2)" in r.stdout.split("3. rest time")[1] and "seed 3:" in r.stdout
 
 
