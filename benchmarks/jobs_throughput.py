@@ -27,6 +27,7 @@ from pathlib import Path
 
 from strawcal.config import load_config
 from strawcal.deck import DECK_NAME, copy_deck, write_deck
+from strawcal.errors import ConfigError
 from strawcal.simulate import prepare_run
 
 LOOP = re.compile(r"^Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps")
@@ -67,10 +68,14 @@ def main():
     a = ap.parse_args()
     if not (a.window > 0 and a.repeat >= 1 and a.density > 0):
         ap.error(f"--window {a.window}, --repeat {a.repeat}, --density {a.density}: each must be positive")
-    cfg = load_config(overrides={"material.straw.density_mode": "particle",
-                                 "material.straw.density_kg_m3": a.density,
-                                 f"fidelity.{a.fidelity}.vtk": "off", f"fidelity.{a.fidelity}.movie": False})
-    spec, run_id, _ = prepare_run(cfg, {}, a.seed, a.fidelity)
+    try:
+        load_config().fidelity(a.fidelity)  # names the known fidelities if this is none of them
+        cfg = load_config(overrides={"material.straw.density_mode": "particle",
+                                     "material.straw.density_kg_m3": a.density,
+                                     f"fidelity.{a.fidelity}.vtk": "off", f"fidelity.{a.fidelity}.movie": False})
+        spec, run_id, _ = prepare_run(cfg, {}, a.seed, a.fidelity)
+    except ConfigError as exc:
+        ap.error(f"--fidelity {a.fidelity} --seed {a.seed} --density {a.density}: {exc}")
     runs = []  # (window, at a time, the blocks of each run)
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "deck"

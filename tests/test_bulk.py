@@ -109,3 +109,33 @@ def test_noise_study_refuses_bad_options_before_any_run(tmp_path, args, needle):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and needle in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "n").exists()
+
+
+def test_rest_differences_reads_the_committed_record_and_refuses_bad_options():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    script, rec = root / "benchmarks" / "rest_differences.py", root / "benchmarks" / "records" / "standard_seed3.json"
+    r = subprocess.run([sys.executable, str(script), str(rec), "--checkpoint", "2", "--given=-0.85,0.05"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "-0.27 +-  0.51 (n = 3), 95 % CI -1.52 to +0.99" in r.stdout  # the README's 10 s row
+    for args, needle in ((["--checkpoint", "0", "--given=1,2"], "count from 1"),
+                         ([str(rec), "--checkpoint", "3"], "no image angle at checkpoint 3"),
+                         (["--given=1,x"], "separated by commas"), ([str(rec)], "at least two")):
+        r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_jobs_throughput_refuses_a_bad_fidelity_or_seed_before_any_run():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "jobs_throughput.py"
+    for args, needle in ((["--fidelity", "nope"], "unknown fidelity 'nope'"), (["--seed", "-1"], "seed = -1"),
+                         (["--window", "0"], "each must be positive")):
+        r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
