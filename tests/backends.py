@@ -35,6 +35,13 @@ def standing_at_high_g(parameters, seed):
     return paper_response(parameters, seed)
 
 
+def standing_every_fourth_seed(parameters, seed):
+    """The paper stand-in, but the column 'stands' for every seed divisible by 4."""
+    if seed % 4 == 0:
+        return {"status": "standing", "reason": "the column did not collapse"}
+    return paper_response(parameters, seed)
+
+
 def flaky_then_counting(parameters, seed):
     """Crashes at high restitution while $STRAWCAL_TEST_FLAKY=1; otherwise `counting`."""
     if os.environ.get("STRAWCAL_TEST_FLAKY") == "1" and parameters["restitution_straw_straw"] > 0.3:

@@ -76,6 +76,28 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     assert r.exit_code == 0, r.output
 
 
+def test_a_verification_with_standing_columns_is_not_verified(tmp_path, monkeypatch, paper):
+    """The angles of the columns that collapsed would verify; the two that stood make the set
+    consistent at most, and the output says so."""
+    monkeypatch.chdir(tmp_path)
+    g = ["--set", "parameters.jkr_surface_energy.high=0.11"]
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(paper / "table10_ccd.csv"), "--factors", "C,E,G",
+                                  "--out", "ccd", *g])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["verify", "--from", "ccd", "--backend",
+                                  "python:tests.backends:standing_every_fourth_seed", "--name", "v",
+                                  "--seeds", "12", "--out", "v", *g])
+    s = json.loads((tmp_path / "v" / "summary.json").read_text())
+    angles = [run["angle_deg"] for run in s["runs"] if run["status"] == "ok"]
+    assert len(angles) == s["n_ok"] == 9 and s["equivalence"]["n_standing"] == 3
+    assert equivalence_verdict(angles, 42.3, s["tolerance_deg"]).verdict == "verified"
+    assert s["verdict"] == "consistent" and r.exit_code == 3, r.output
+    assert "3 of 12 columns stood (no heap, not in the mean)" in r.output
+    # at least half standing: the typical test at this set is no heap
+    half = equivalence_verdict(angles[:3], 42.3, s["tolerance_deg"], n_standing=3)
+    assert half.verdict == "rejected" and "3 of 6 columns stood" in half.sentence()
+
+
 def _pile(path, slope_deg):
     img = np.full((150, 500), 230, np.uint8)
     t = np.tan(np.radians(slope_deg))

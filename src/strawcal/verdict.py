@@ -8,6 +8,12 @@ n_t physical tests with sd s_t, the difference's standard error is sqrt(s^2/n + 
 with Welch-Satterthwaite degrees of freedom: a calibration cannot be more exact than its
 target.
 
+A column that stood (no heap, so no angle) is counted, not dropped unremarked: every
+repetition of the physical test gave a heap, so a set that leaves columns standing does not
+reproduce it, and the mean of the columns that did collapse lacks the steepest outcomes.
+With any standing column a set is at most ``consistent``; it is ``rejected`` when at least
+half the finished columns stood (the typical test at that set is then no heap at all).
+
 >>> v = equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5)
 >>> v.verdict, v.n_ok
 ('verified', 5)
@@ -15,13 +21,15 @@ target.
 'consistent'
 >>> equivalence_verdict([30.0, 31.0, 30.5], 42.3, 0.5).verdict
 'rejected'
+>>> equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5, n_standing=1).verdict
+'consistent'
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy import stats
@@ -31,7 +39,8 @@ from .errors import AnalysisError
 VERDICTS = ("verified", "consistent", "rejected")
 RULE = ("verified: the 90 % CI of the mean minus the target lies inside +-tolerance (two "
         "one-sided tests at 5 %); consistent: not verified, but the 95 % CI contains the target; "
-        "rejected: otherwise")
+        "rejected: otherwise; with a standing column (no heap) at most consistent, rejected when "
+        "at least half the columns stood")
 POWER = 0.8  # the power at which verification sets are sized (true difference 0)
 
 
@@ -96,6 +105,7 @@ class Verdict:
     target_angle_deg: float
     target_ci95_deg: list[float] | None
     tolerance_deg: float
+    n_standing: int = 0     # columns that stood: no angle, not in the mean (module doc)
     rule: str = RULE
 
     def to_json(self) -> dict:
@@ -104,13 +114,16 @@ class Verdict:
     def sentence(self) -> str:
         """One line that leads with the verdict."""
         if self.mean_angle_deg is None:
-            return f"{self.verdict.upper()}: no verification run gave an angle"
+            stood = f" ({self.n_standing} columns stood)" if self.n_standing else ""
+            return f"{self.verdict.upper()}: no verification run gave an angle{stood}"
         ci = (f"95 % CI {self.ci95_deg[0]:.2f}-{self.ci95_deg[1]:.2f} deg" if self.ci95_deg
               else "no interval from one seed")
         tgt = (f"target {self.target_angle_deg:g} deg (95 % CI {self.target_ci95_deg[0]:.2f}-"
                f"{self.target_ci95_deg[1]:.2f})" if self.target_ci95_deg else f"target {self.target_angle_deg:g} deg")
+        stood = (f"; {self.n_standing} of {self.n_ok + self.n_standing} columns stood (no heap, not in "
+                 "the mean)" if self.n_standing else "")
         return (f"{self.verdict.upper()}: {self.mean_angle_deg:.2f} +- {self.sd_angle_deg:.2f} deg over "
-                f"{self.n_ok} seeds, {ci}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg")
+                f"{self.n_ok} seeds, {ci}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg{stood}")
 
 
 def _se_df(sd: float, n: int, target: Target) -> tuple[float, float]:
@@ -124,11 +137,35 @@ def _se_df(sd: float, n: int, target: Target) -> tuple[float, float]:
     return math.sqrt(v1 + v2), df
 
 
-def equivalence_verdict(angles: Sequence[float], target: float | Target, tolerance_deg: float) -> Verdict:
-    """The verdict of a verification set of simulated ``angles`` (see the module doc)."""
+def verdict_of_runs(runs: Sequence[Mapping], target: float | Target, tolerance_deg: float) -> Verdict:
+    """The verdict of a verification set of finished runs (each with ``status`` and
+    ``angle_deg``): the angles of the ``ok`` runs, with the ``standing`` ones counted.
+
+    >>> runs = [{"status": "ok", "angle_deg": a} for a in (42.1, 42.5, 42.2)]
+    >>> v = verdict_of_runs(runs + [{"status": "standing", "angle_deg": None}] * 3, 42.3, 0.5)
+    >>> v.verdict, v.n_ok, v.n_standing
+    ('rejected', 3, 3)
+    """
+    angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
+    n_standing = sum(r["status"] == "standing" for r in runs)
+    return equivalence_verdict(angles, target, tolerance_deg, n_standing=n_standing)
+
+
+def equivalence_verdict(angles: Sequence[float], target: float | Target, tolerance_deg: float, *,
+                        n_standing: int = 0) -> Verdict:
+    """The verdict of a verification set of simulated ``angles``, with ``n_standing`` more
+    columns that stood (see the module doc)."""
     t = target if isinstance(target, Target) else Target(float(target))
     if not (math.isfinite(tolerance_deg) and tolerance_deg > 0):
         raise AnalysisError(f"tolerance {tolerance_deg!r} deg must be a positive number")
+    v = _angle_verdict(angles, t, tolerance_deg)
+    if not n_standing:
+        return v
+    verdict = "rejected" if n_standing >= v.n_ok or v.verdict == "rejected" else "consistent"
+    return replace(v, verdict=verdict, n_standing=int(n_standing))
+
+
+def _angle_verdict(angles: Sequence[float], t: Target, tolerance_deg: float) -> Verdict:
     a = np.asarray([x for x in angles if x is not None and math.isfinite(x)], float)
     n = int(a.size)
     if n == 0:

@@ -51,10 +51,10 @@ from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
 from ..verdict import (
     Target,
-    equivalence_verdict,
     resolvable_deg,
     resolve_target,
     seeds_for_equivalence,
+    verdict_of_runs,
 )
 from .artifacts import BOSummary, Optimum, PBSummary
 from .common import atomic_stage, failed_dir, savefig, write_contact_sheet, write_csv
@@ -191,11 +191,12 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                     break
             angles = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
             if angles.size:
-                v = equivalence_verdict(angles.tolist(), config.target(), tol)
+                v = verdict_of_runs(res, config.target(), tol)
                 mean, sd = v.mean_angle_deg, v.sd_angle_deg
                 attempt = {"iteration": iteration, "coded": cand.tolist(),
                            "parameters": {f.name: float(v) for f, v in zip(space.factors, space.to_natural(cand[None, :])[0], strict=True)},
-                           "verdict": v.verdict, "n": int(angles.size), "n_ok": int(angles.size),
+                           "verdict": v.verdict, "n": len(res), "n_ok": int(angles.size),
+                           "n_standing": v.n_standing,
                            "mean_angle_deg": mean, "sd_angle_deg": sd,
                            "standard_error_deg": sd / math.sqrt(angles.size) if angles.size > 1 else None,
                            "ci95_deg": v.ci95_deg, "tolerance_deg": tol, "equivalence": v.to_json(),

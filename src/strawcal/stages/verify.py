@@ -12,7 +12,7 @@ from ..analysis.optimize import parameter_intervals
 from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
-from ..verdict import equivalence_verdict, seeds_for_equivalence
+from ..verdict import seeds_for_equivalence, verdict_of_runs
 from .artifacts import RunStatus, VerifyRun, VerifySummary, read_optimum
 from .common import atomic_stage, write_contact_sheet
 
@@ -38,7 +38,7 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
     tol_pct = config.campaign.tolerance_percent if tolerance_percent is None else tolerance_percent
     if not (math.isfinite(tol_pct) and 0 < tol_pct <= 50):
         raise AnalysisError(f"--tolerance-percent {tol_pct!r} must lie in (0, 50], e.g. 1")
-    v = equivalence_verdict(angles.tolist(), config.target(), target * tol_pct / 100)
+    v = verdict_of_runs(results, config.target(), target * tol_pct / 100)
     mean = float(angles.mean()) if angles.size else None
     intervals = {}
     if v.ci95_deg and opt.details.get("profiles"):
