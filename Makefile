@@ -82,9 +82,12 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # Measured (README, 2026-12-17): with G alone 42.3 deg lies above what standard reaches in
 # G <= 0.20 (own fills at 0.20: 37.1 and 41.4 deg; the co-kriging's 95 % band tops out at
 # 41.2 deg), so this campaign stops with out_of_range in its summary, naming the bound to
-# widen; its report is still written. A wider G, as a campaign of its own (not run yet):
-#   printf '[parameters.jkr_surface_energy]\nhigh = 0.26\n' > wide.toml
-#   make standard CONFIG=wide.toml CAMPAIGN=wide MF_ARGS="--budget 1000 --factors G"
+# widen; its report is still written. Widening G does not help (README, 2026-12-18): at
+# G = 0.26 three own fills gave a 36.9 deg heap, a partly standing lump and a standing
+# column, so G steepens the standard test by making columns stand, not heaps. A range is
+# widened, for a factor that might help, in a config of its own, e.g.
+#   printf '[parameters.rolling_friction_straw_straw]\nhigh = 0.45\n' > wide.toml
+#   make standard CONFIG=wide.toml CAMPAIGN=wide MF_ARGS="--budget 1000 --factors C,G"
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard

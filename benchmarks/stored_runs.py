@@ -7,7 +7,9 @@ wall time per run and the fills' bulk density. Runs with at least two silhouette
 steeper than 70 degrees (``strawcal.geometric.wall_flanks``: a pile that partly stands, with
 a wall beside a slope) are counted, and the verdict is repeated without them. Reads
 result.json files only, so it can watch a running campaign, for
-example a verification at standard that has not ended yet. Usage:
+example a verification at standard that has not ended yet. The folder is a campaign (its
+runs in ``runs/*/``) or a folder of ``strawcal simulate --out`` folders (``*/result.json``).
+Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
         [--min-runs 2]
@@ -21,7 +23,7 @@ from pathlib import Path
 
 from strawcal.config import load_config
 from strawcal.geometric import wall_flanks
-from strawcal.verdict import equivalence_verdict
+from strawcal.verdict import equivalence_verdict, verdict_of_runs
 
 
 def main() -> None:
@@ -33,7 +35,7 @@ def main() -> None:
     a = ap.parse_args()
     cfg = load_config(a.config)
     groups: dict[tuple, list[dict]] = defaultdict(list)
-    for f in sorted((a.campaign / "runs").glob("*/result.json")):
+    for f in sorted(a.campaign.glob("runs/*/result.json")) + sorted(a.campaign.glob("*/result.json")):
         r = json.loads(f.read_text())
         if a.fidelity and r["fidelity"] != a.fidelity:
             continue
@@ -52,7 +54,7 @@ def main() -> None:
         fill = f"; fill {min(bulk):.2f}-{max(bulk):.2f} kg/m3" if bulk else ""
         print(f"{fid} at {changed}: {len(runs)} runs ({status}){wall}{fill}")
         if len(angles) >= 2:
-            print("  " + equivalence_verdict(angles, cfg.target(), tol).sentence())
+            print("  " + verdict_of_runs(runs, cfg.target(), tol).sentence())
         elif angles:
             print(f"  {angles[0]:.2f} deg (n = 1)")
         if len(angles) > 1:
@@ -61,7 +63,8 @@ def main() -> None:
         walled = [r for r in ok if wall_flanks(r.get("image"))[0] >= 2]
         if walled:
             print(f"  partly standing (2 or more flanks above 70 deg): {len(walled)} of {len(ok)} runs, at "
-                  + ", ".join(f"{r['angle_deg']:.2f}" for r in walled) + " deg")
+                  + ", ".join(f"{r['angle_deg']:.2f} deg ({wall_flanks(r.get('image'))[0]} of "
+                              f"{r['image'].get('n_flanks', '?')} flanks)" for r in walled))
             rest = [r["angle_deg"] for r in ok if r not in walled]
             if len(rest) >= 2:
                 print("  without them: " + equivalence_verdict(rest, cfg.target(), tol).sentence())
