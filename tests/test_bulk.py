@@ -118,10 +118,10 @@ def test_rest_differences_reads_the_committed_record_and_refuses_bad_options():
 
     root = Path(__file__).resolve().parents[1]
     script, rec = root / "benchmarks" / "rest_differences.py", root / "benchmarks" / "records" / "standard_seed3.json"
-    r = subprocess.run([sys.executable, str(script), str(rec), "--checkpoint", "2", "--given=-0.85,0.05"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, str(script), str(rec), str(rec.with_name("standard_seed4.json")),
+                        "--checkpoint", "2", "--given=-0.85,0.05"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert "-0.27 +-  0.51 (n = 3), 95 % CI -1.52 to +0.99" in r.stdout  # the README's 10 s row
+    assert "-0.19 +-  0.44 (n = 4), 95 % CI -0.89 to +0.52" in r.stdout  # the README's 10 s row
     for args, needle in ((["--checkpoint", "0", "--given=1,2"], "count from 1"),
                          ([str(rec), "--checkpoint", "3"], "no image angle at checkpoint 3"),
                          (["--given=1,x"], "separated by commas"), ([str(rec)], "at least two")):
