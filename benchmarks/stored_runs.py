@@ -34,8 +34,12 @@ def main() -> None:
     ap.add_argument("--min-runs", type=int, default=1, help="only points with at least this many runs")
     a = ap.parse_args()
     cfg = load_config(a.config)
+    files = sorted(a.campaign.glob("runs/*/result.json")) + sorted(a.campaign.glob("*/result.json"))
+    if not files:
+        ap.error(f"no runs in {a.campaign}: give a campaign folder (runs/*/result.json) "
+                 "or a folder of `strawcal simulate --out` folders (*/result.json)")
     groups: dict[tuple, list[dict]] = defaultdict(list)
-    for f in sorted(a.campaign.glob("runs/*/result.json")) + sorted(a.campaign.glob("*/result.json")):
+    for f in files:
         r = json.loads(f.read_text())
         if a.fidelity and r["fidelity"] != a.fidelity:
             continue
