@@ -138,3 +138,23 @@ def test_target_sd_and_n_go_together():
         load_config(overrides={"campaign.target_sd_deg": 1.0, "campaign.target_n": 1})
     c = load_config(overrides={"campaign.target_sd_deg": 1.2, "campaign.target_n": 5})
     assert c.target().ci95_deg()[0] == pytest.approx(42.3 - 2.776 * 1.2 / 5**0.5, abs=1e-3)
+
+
+def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "stored_runs.py"
+    point = {"jkr_surface_energy": 0.26}
+    for seed, status, angle in ((1, "ok", 36.94), (2, "standing", None), (3, "ok", 51.15)):
+        (tmp_path / f"seed{seed}").mkdir()
+        (tmp_path / f"seed{seed}" / "result.json").write_text(json.dumps(
+            {"fidelity": "standard", "parameters": point, "status": status, "angle_deg": angle, "seed": seed}))
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "3 runs (ok 2, standing 1)" in r.stdout and "CONSISTENT: 44.05" in r.stdout
+    assert "1 of 3 columns stood" in r.stdout
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
