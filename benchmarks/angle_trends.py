@@ -6,11 +6,16 @@ high), the other factors at their defaults, and prints a table and the means ove
 with their standard errors. Usage:
 
     python benchmarks/angle_trends.py [--fidelity quick] [--jobs 2] [--seeds 1]
-        [--levels G=0.11,0.16,0.22,0.3]
+        [--levels G=0.11,0.16,0.22,0.3] [--set KEY=VALUE ...]
 
 ``--levels CODE=V1,V2,...`` runs only that factor at those values (the others at their
 defaults), widening the config's range where a value lies outside it: how far beyond the
-Table 5 range the target lies.
+Table 5 range the target lies. ``--levels KEY=V1,...`` with a dotted config key instead
+(``apparatus.lift_speed_m_s=0.6,0.2``) runs the defaults under each value of that key.
+``--set`` changes the config under every level (a dotted key) or the point (a factor),
+e.g. ``--set material.straw.density_mode='"particle"' --set
+material.straw.density_kg_m3=110.51`` so that a level of an apparatus key does not trigger
+a density match of its own.
 """
 
 import argparse
@@ -20,7 +25,7 @@ import time
 from pathlib import Path
 
 from strawcal.campaign import Evaluator
-from strawcal.config import load_config
+from strawcal.config import load_config, parse_value, split_sets
 from strawcal.errors import StrawcalError
 
 
@@ -31,44 +36,58 @@ def main():
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--levels", default=None, metavar="CODE=V1,V2,...")
     ap.add_argument("--out", default="runs/bench_trends")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="a factor (G=0.1) or dotted config key under every level, repeatable")
     a = ap.parse_args()
-    cfg = load_config()
-    points, labels = [], []
+    try:
+        base, over = split_sets(a.sets)
+        cfg = load_config(overrides=over)
+    except StrawcalError as exc:
+        ap.error(str(exc))
+    # one (label, config, point) per level; a dotted key gives each level a config of its own
+    levels_of: list[tuple[tuple[str, float], object, dict]] = []
     if a.levels:
-        code, _, values = a.levels.partition("=")
+        key, _, values = a.levels.partition("=")
+        key = key.strip()
         try:
-            f = cfg.space.factor(code.strip())
             levels = [float(v) for v in values.split(",")]
+            if "." in key:
+                for v in levels:
+                    levels_of.append(((key.rsplit(".", 1)[-1], v),
+                                      load_config(overrides=over | {key: parse_value(repr(v))}), {}))
+            else:
+                f = cfg.space.factor(key)
+                wide = load_config(overrides=over | {
+                    f"parameters.{f.name}.low": min(f.low, *levels),
+                    f"parameters.{f.name}.high": max(f.high, *levels)})
+                levels_of = [((f.code, v), wide, {f.code: v}) for v in levels]
         except (StrawcalError, ValueError) as exc:
-            ap.error(f"--levels {a.levels!r} must be CODE=V1,V2,... (e.g. G=0.11,0.16): {exc}")
-        cfg = load_config(overrides={f"parameters.{f.name}.low": min(f.low, *levels),
-                                     f"parameters.{f.name}.high": max(f.high, *levels)})
-        for v in levels:
-            points.append({f.code: v})
-            labels.append((f.code, v))
+            ap.error(f"--levels {a.levels!r} must be CODE=V1,V2,... (e.g. G=0.11,0.16) or "
+                     f"KEY=V1,V2,... with a dotted config key: {exc}")
     else:
         C, G = cfg.space.factor("C"), cfg.space.factor("G")
-        for c in (C.low, C.center, C.high):
-            points.append({"C": c, "G": 0.01})
-            labels.append(("C", c))
-        for g in (G.low, G.center, G.high):
-            points.append({"C": C.default, "G": g})
-            labels.append(("G", g))
-    ev = Evaluator(cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
-    pts = [p for p in points for _ in range(a.seeds)]
-    seeds = [cfg.campaign.seed + i for _ in points for i in range(a.seeds)]
+        levels_of = [(("C", c), cfg, {"C": c, "G": 0.01}) for c in (C.low, C.center, C.high)]
+        levels_of += [(("G", g), cfg, {"C": C.default, "G": g}) for g in (G.low, G.center, G.high)]
+    seeds = [cfg.campaign.seed + i for i in range(a.seeds)]
+    labels = [lab for lab, _, _ in levels_of for _ in seeds]
     t0 = time.perf_counter()
-    res = ev.evaluate(pts, seeds, "trends")
+    res = []
+    try:
+        for _, level_cfg, point in levels_of:  # one level after the other, its seeds in parallel
+            ev = Evaluator(level_cfg, Path(a.out), fidelity=a.fidelity, jobs=a.jobs)
+            res += ev.evaluate([base | point] * len(seeds), seeds, "trends")
+    except StrawcalError as exc:
+        ap.error(str(exc))
     print(f"fidelity {a.fidelity}, {len(res)} runs in {time.perf_counter() - t0:.0f} s wall, jobs {a.jobs}")
     print(f"{'varied':>6} {'value':>7} {'seed':>10} {'status':>9} {'image deg':>10} {'sd':>6} {'profile deg':>12} {'wall s':>7}")
-    for (name, v), _p, r in zip([lab for lab in labels for _ in range(a.seeds)], pts, res, strict=True):
+    for (name, v), r in zip(labels, res, strict=True):
         img = r.get("image") or {}
         prof = r.get("profile") or {}
         fmt = lambda x: f"{x:.2f}" if isinstance(x, float) else "-"  # noqa: E731
         print(f"{name:>6} {v:7.3f} {r['seed']:>10} {r['status']:>9} {fmt(img.get('angle_deg')):>10} "
               f"{fmt(img.get('sd_deg')):>6} {fmt(prof.get('angle_deg')):>12} {fmt(r.get('wall_time_s')):>7}")
     print("means over seeds (ok runs):")
-    for (name, v), vals in _means([lab for lab in labels for _ in range(a.seeds)], res).items():
+    for (name, v), vals in _means(labels, res).items():
         img = [i for i, _ in vals if i is not None]
         prof = [p for _, p in vals if p is not None]
         print(f"  {name} = {v:.3f}: image {_mean_se(img)} deg, profile {_mean_se(prof)} deg "

@@ -231,6 +231,31 @@ def test_noise_study_prints_its_figures_at_tiny(liggghts, tmp_path):
     assert "(n = 2)" in r.stdout.split("3. rest time")[1] and "seed 3:" in r.stdout
 
 
+def test_angle_trends_varies_a_config_key_on_real_liggghts_and_refuses_bad_levels(liggghts, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "angle_trends.py"
+    base = [sys.executable, str(script), "--fidelity", "tiny", "--seeds", "1", "--jobs", "2",
+            "--out", str(tmp_path / "t"), "--set", "material.straw.density_mode=\"particle\"",
+            "--set", "material.straw.density_kg_m3=107.4"]
+    r = subprocess.run(base + ["--levels", "apparatus.lift_speed_m_s=0.6,0.3"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "lift_speed_m_s = 0.600: image" in r.stdout and "lift_speed_m_s = 0.300: image" in r.stdout
+    decks = sorted((tmp_path / "t" / "runs").glob("*/in.repose"))
+    lifts = sorted(line.split()[-1] for d in decks for line in d.read_text().splitlines()
+                   if "move/mesh" in line)
+    assert lifts == ["0.3", "0.6"]  # one run per level, each lifting at its own speed
+    assert not (tmp_path / "t" / "density").exists()  # "particle" mode: no density match
+    for levels, needle in (("apparatus.no_such_key=1,2", "no_such_key"),
+                           ("apparatus.lift_speed_m_s=fast", "must be CODE=V1,V2"),
+                           ("Q=0.1", "must be CODE=V1,V2")):
+        r = subprocess.run(base + ["--levels", levels], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (levels, r.stderr)
+
+
 def _liggghts_under(folder):
     """PIDs of running `liggghts` processes whose working directory lies under ``folder``."""
     import os
