@@ -27,6 +27,7 @@ from pathlib import Path
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config, parse_value, split_sets
 from strawcal.errors import StrawcalError
+from strawcal.geometric import wall_flanks
 
 
 def main():
@@ -88,10 +89,11 @@ def main():
               f"{fmt(img.get('sd_deg')):>6} {fmt(prof.get('angle_deg')):>12} {fmt(r.get('wall_time_s')):>7}")
     print("means over seeds (ok runs):")
     for (name, v), vals in _means(labels, res).items():
-        img = [i for i, _ in vals if i is not None]
-        prof = [p for _, p in vals if p is not None]
+        img = [i for i, _, _ in vals if i is not None]
+        prof = [p for _, p, _ in vals if p is not None]
+        walled = sum(w for _, _, w in vals)
         print(f"  {name} = {v:.3f}: image {_mean_se(img)} deg, profile {_mean_se(prof)} deg "
-              f"(n = {len(vals)})")
+              f"(n = {len(vals)}; {walled} partly standing, 2 or more flanks above 70 deg)")
 
 
 def _mean_se(xs):
@@ -107,7 +109,8 @@ def _means(labels, res):
     for lab, r in zip(labels, res, strict=True):
         if r["status"] == "ok":
             out.setdefault(lab, []).append(((r.get("image") or {}).get("angle_deg"),
-                                            (r.get("profile") or {}).get("angle_deg")))
+                                            (r.get("profile") or {}).get("angle_deg"),
+                                            wall_flanks(r.get("image"))[0] >= 2))
     return out
 
 

@@ -244,6 +244,7 @@ def test_angle_trends_varies_a_config_key_on_real_liggghts_and_refuses_bad_level
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "lift_speed_m_s = 0.600: image" in r.stdout and "lift_speed_m_s = 0.300: image" in r.stdout
+    assert r.stdout.count("(n = 1; ") == 2 and "partly standing" in r.stdout
     decks = sorted((tmp_path / "t" / "runs").glob("*/in.repose"))
     lifts = sorted(line.split()[-1] for d in decks for line in d.read_text().splitlines()
                    if "move/mesh" in line)
