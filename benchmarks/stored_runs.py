@@ -9,6 +9,8 @@ a wall beside a slope) are counted, and the verdict is repeated without them. Re
 result.json files only, so it can watch a running campaign, for
 example a verification at standard that has not ended yet. The folder is a campaign (its
 runs in ``runs/*/``) or a folder of ``strawcal simulate --out`` folders (``*/result.json``).
+A run whose deck (``in.repose`` beside its result) lifts the cylinder at another speed than
+the config's forms a point of its own, labelled with that speed.
 Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
@@ -43,13 +45,17 @@ def main() -> None:
         r = json.loads(f.read_text())
         if a.fidelity and r["fidelity"] != a.fidelity:
             continue
-        groups[(r["fidelity"], tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items())))].append(r)
+        point = tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items()))
+        groups[(r["fidelity"], point, _lift_speed(f.parent / "in.repose"))].append(r)
     defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
     tol = cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
-    for (fid, point), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
+    lift = cfg.apparatus.lift_speed_m_s
+    for (fid, point, speed), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
         if len(runs) < a.min_runs:
             continue
         changed = ", ".join(f"{k}={v:g}" for k, v in point if defaults.get(k) != v) or "the defaults"
+        if speed is not None and abs(speed - lift) > 1e-9:
+            changed += f", lifted at {speed:g} m/s (not {lift:g})"
         angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
         walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
         status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
@@ -72,6 +78,18 @@ def main() -> None:
             rest = [r["angle_deg"] for r in ok if r not in walled]
             if len(rest) >= 2:
                 print("  without them: " + equivalence_verdict(rest, cfg.target(), tol).sentence())
+
+
+def _lift_speed(deck: Path) -> float | None:
+    """The lift speed (m/s) in a run's deck, None where the deck is not there."""
+    try:
+        for line in deck.read_text().splitlines():
+            words = line.split()
+            if words[:1] == ["fix"] and "move/mesh" in words and "linear" in words:
+                return float(words[-1])
+    except (OSError, ValueError):
+        pass
+    return None
 
 
 if __name__ == "__main__":

@@ -155,6 +155,15 @@ def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp
     assert r.returncode == 0, r.stderr
     assert "3 runs (ok 2, standing 1)" in r.stdout and "CONSISTENT: 44.05" in r.stdout
     assert "1 of 3 columns stood" in r.stdout
+    # a run whose deck lifted the cylinder at another speed is a point of its own
+    (tmp_path / "slow").mkdir()
+    (tmp_path / "slow" / "result.json").write_text(json.dumps(
+        {"fidelity": "standard", "parameters": point, "status": "ok", "angle_deg": 37.64, "seed": 1}))
+    (tmp_path / "slow" / "in.repose").write_text("fix             lift all move/mesh mesh tube linear 0.0 0.0 0.06\n")
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "3 runs (ok 2, standing 1)" in r.stdout, r.stdout
+    assert "jkr_surface_energy=0.26, lifted at 0.06 m/s (not 0.6): 1 runs (ok 1)" in r.stdout
+    assert "37.64 deg (n = 1)" in r.stdout
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
