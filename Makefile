@@ -84,10 +84,13 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # 41.2 deg), so this campaign stops with out_of_range in its summary, naming the bound to
 # widen; its report is still written. Widening G does not help (README, 2026-12-18): at
 # G = 0.26 three own fills gave a 36.9 deg heap, a partly standing lump and a standing
-# column, so G steepens the standard test by making columns stand, not heaps. A range is
-# widened, for a factor that might help, in a config of its own, e.g.
-#   printf '[parameters.rolling_friction_straw_straw]\nhigh = 0.45\n' > wide.toml
-#   make standard CONFIG=wide.toml CAMPAIGN=wide MF_ARGS="--budget 1000 --factors C,G"
+# column, so G steepens the standard test by making columns stand, not heaps. Nor did
+# C = 0.45 (30.3 deg, n = 2) or a ten times slower lift (36.1 deg, n = 2); Table 5's friction
+# corner (B, C, E, F high, A, D low; G 0.06) gave 39.3 +- 5.1 deg (n = 4, 95 % CI 31.3-47.4,
+# no column standing). The next attempt (not run) searches G from that corner: a config
+# whose [parameters.NAME] tables set default = 0.25 / 0.62 / 0.29 / 0.41 / 0.53 / 0.27 for
+# A / B / C / D / E / F (the density is then matched there), then
+#   make standard CONFIG=corner.toml CAMPAIGN=corner
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
