@@ -86,7 +86,7 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # G = 0.26 three own fills gave a 36.9 deg heap, a partly standing lump and a standing
 # column, so G steepens the standard test by making columns stand, not heaps. Nor did
 # C = 0.45 (30.3 deg, n = 2) or a ten times slower lift (36.1 deg, n = 2); Table 5's friction
-# corner (B, C, E, F high, A, D low; G 0.06) gave 39.3 +- 5.1 deg (n = 4, 95 % CI 31.3-47.4,
+# corner (B, C, E, F high, A, D low; G 0.06) gave 37.8 +- 4.8 deg (n = 6, 95 % CI 32.7-42.8,
 # no column standing). The next attempt (not run) searches G from that corner: a config
 # whose [parameters.NAME] tables set default = 0.25 / 0.62 / 0.29 / 0.41 / 0.53 / 0.27 for
 # A / B / C / D / E / F (the density is then matched there), then
