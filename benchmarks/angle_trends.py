@@ -28,6 +28,7 @@ from strawcal.campaign import Evaluator
 from strawcal.config import load_config, parse_value, split_sets
 from strawcal.errors import StrawcalError
 from strawcal.geometric import wall_flanks
+from strawcal.verdict import target_from_angles
 
 
 def main():
@@ -43,6 +44,7 @@ def main():
     try:
         base, over = split_sets(a.sets)
         cfg = load_config(overrides=over)
+        base = {cfg.space.factor(k).code: v for k, v in base.items()}  # names and codes alike
     except StrawcalError as exc:
         ap.error(str(exc))
     # one (label, config, point) per level; a dotted key gives each level a config of its own
@@ -50,6 +52,9 @@ def main():
     if a.levels:
         key, _, values = a.levels.partition("=")
         key = key.strip()
+        if key in over or ("." not in key and any(key in (f.code, f.name) for f in cfg.space.factors
+                                                  if f.code in base)):
+            ap.error(f"--levels {key} and --set {key}: give the key once (the levels set it)")
         try:
             levels = [float(v) for v in values.split(",")]
             if "." in key:
@@ -87,7 +92,7 @@ def main():
         fmt = lambda x: f"{x:.2f}" if isinstance(x, float) else "-"  # noqa: E731
         print(f"{name:>6} {v:7.3f} {r['seed']:>10} {r['status']:>9} {fmt(img.get('angle_deg')):>10} "
               f"{fmt(img.get('sd_deg')):>6} {fmt(prof.get('angle_deg')):>12} {fmt(r.get('wall_time_s')):>7}")
-    print("means over seeds (ok runs):")
+    print("means +- standard errors over seeds (ok runs):")
     for (name, v), vals in _means(labels, res).items():
         img = [i for i, _, _ in vals if i is not None]
         prof = [p for _, p, _ in vals if p is not None]
@@ -100,8 +105,10 @@ def _mean_se(xs):
     if not xs:
         return "-"
     m = statistics.fmean(xs)
-    se = statistics.stdev(xs) / len(xs) ** 0.5 if len(xs) > 1 else float("nan")
-    return f"{m:.2f} +- {se:.2f}"
+    if len(xs) < 2:
+        return f"{m:.2f} (n = 1, no interval)"
+    lo, hi = target_from_angles(xs)["ci95_deg"]
+    return f"{m:.2f} +- {statistics.stdev(xs) / len(xs) ** 0.5:.2f} (95 % CI {lo:.2f}-{hi:.2f})"
 
 
 def _means(labels, res):

@@ -245,6 +245,7 @@ def test_angle_trends_varies_a_config_key_on_real_liggghts_and_refuses_bad_level
     assert r.returncode == 0, r.stderr[-2000:]
     assert "lift_speed_m_s = 0.600: image" in r.stdout and "lift_speed_m_s = 0.300: image" in r.stdout
     assert r.stdout.count("(n = 1; ") == 2 and "partly standing" in r.stdout
+    assert "(n = 1, no interval)" in r.stdout  # one seed: a mean without an interval
     decks = sorted((tmp_path / "t" / "runs").glob("*/in.repose"))
     lifts = sorted(line.split()[-1] for d in decks for line in d.read_text().splitlines()
                    if "move/mesh" in line)
@@ -255,6 +256,10 @@ def test_angle_trends_varies_a_config_key_on_real_liggghts_and_refuses_bad_level
                            ("Q=0.1", "must be CODE=V1,V2")):
         r = subprocess.run(base + ["--levels", levels], capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (levels, r.stderr)
+    # a key given both as levels and under --set would be silently overridden: refused
+    r = subprocess.run(base + ["--set", "rolling_friction_straw_straw=0.2", "--levels", "C=0.3"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "give the key once" in r.stderr and "Traceback" not in r.stderr
 
 
 def _liggghts_under(folder):
