@@ -45,6 +45,9 @@ def main():
         base, over = split_sets(a.sets)
         cfg = load_config(overrides=over)
         base = {cfg.space.factor(k).code: v for k, v in base.items()}  # names and codes alike
+        name, _, values = (a.levels or "").partition("=")
+        if name.strip() in {f.name for f in cfg.space.factors}:  # a factor's levels by name: by code
+            a.levels = cfg.space.factor(name.strip()).code + "=" + values
     except StrawcalError as exc:
         ap.error(str(exc))
     # one (label, config, point) per level; a dotted key gives each level a config of its own
@@ -52,8 +55,7 @@ def main():
     if a.levels:
         key, _, values = a.levels.partition("=")
         key = key.strip()
-        if key in over or ("." not in key and any(key in (f.code, f.name) for f in cfg.space.factors
-                                                  if f.code in base)):
+        if key in over or ("." not in key and key in base):
             ap.error(f"--levels {key} and --set {key}: give the key once (the levels set it)")
         try:
             levels = [float(v) for v in values.split(",")]
@@ -71,6 +73,9 @@ def main():
             ap.error(f"--levels {a.levels!r} must be CODE=V1,V2,... (e.g. G=0.11,0.16) or "
                      f"KEY=V1,V2,... with a dotted config key: {exc}")
     else:
+        if {"C", "G"} & base.keys():
+            ap.error("--set C or G: without --levels the script varies C and G itself; "
+                     "give --levels CODE=... to vary one factor under the other's --set")
         C, G = cfg.space.factor("C"), cfg.space.factor("G")
         levels_of = [(("C", c), cfg, {"C": c, "G": 0.01}) for c in (C.low, C.center, C.high)]
         levels_of += [(("G", g), cfg, {"C": C.default, "G": g}) for g in (G.low, G.center, G.high)]

@@ -260,6 +260,8 @@ def test_angle_trends_varies_a_config_key_on_real_liggghts_and_refuses_bad_level
     r = subprocess.run(base + ["--set", "rolling_friction_straw_straw=0.2", "--levels", "C=0.3"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "give the key once" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run(base + ["--set", "G=0.1"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "varies C and G itself" in r.stderr and "Traceback" not in r.stderr
 
 
 def _liggghts_under(folder):
