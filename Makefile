@@ -87,10 +87,12 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # column, so G steepens the standard test by making columns stand, not heaps. Nor did
 # C = 0.45 (30.3 deg, n = 2) or a ten times slower lift (36.1 deg, n = 2); Table 5's friction
 # corner (B, C, E, F high, A, D low; G 0.06) gave 37.8 +- 4.8 deg (n = 6, 95 % CI 32.7-42.8,
-# no column standing). The next attempt (not run) searches G from that corner: a config
-# whose [parameters.NAME] tables set default = 0.25 / 0.62 / 0.29 / 0.41 / 0.53 / 0.27 for
-# A / B / C / D / E / F (the density is then matched there), then
-#   make standard CONFIG=corner.toml CAMPAIGN=corner
+# no column standing). G searched from that corner, the density matched there (README,
+# 2026-12-18, 2 h 02 min, cost 465.5: 4 quick and 12 standard runs):
+#   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
+#     MF_ARGS="--budget 500 --factors G"
+# verified consistent at G = 0.0868, 37.48 +- 7.48 deg (n = 9, 95 % CI 31.73-43.23) on one
+# partly standing heap; the other 8 gave 35.25 deg, CI 32.23-38.28, rejected.
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
