@@ -91,7 +91,7 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # 2026-12-18, 2 h 02 min, cost 465.5: 4 quick and 12 standard runs):
 #   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
 #     MF_ARGS="--budget 500 --factors G"
-# verified consistent at G = 0.0868, 37.48 +- 7.48 deg (n = 9, 95 % CI 31.73-43.23) on one
+# its verification at G = 0.0868 came out consistent, 37.48 +- 7.48 deg (n = 9, 95 % CI 31.73-43.23) on one
 # partly standing heap; the other 8 gave 35.25 deg, CI 32.23-38.28, rejected.
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
