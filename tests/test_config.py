@@ -1,3 +1,6 @@
+from importlib.resources import files
+
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 from strawcal_cli.main import main
@@ -72,3 +75,19 @@ def test_class_shares_must_add_up():
     with pytest.raises(ConfigError, match="adds up to"):
         load_config(overrides={"particles.classes": [
             {"name": "a", "mean_length_mm": 10, "mass_percent": 50}]})
+
+
+def test_table5_corner_config_sets_a_to_f_at_table5s_steep_corner():
+    """The shipped corner config: restitutions at Table 5's lows, frictions at its highs, the
+    rest (G, ranges, material, apparatus) as the embedded default."""
+    t5 = pd.read_csv(files("strawcal") / "data" / "paper" / "table5_pb_factors.csv").set_index("code")
+    corner = load_config(str(files("strawcal") / "configs" / "table5_corner.toml"))
+    base = load_config()
+    assert corner.campaign.name == "table5_corner"
+    for code in "ABCDEF":
+        end = "low" if code in "AD" else "high"
+        assert corner.space.factor(code).default == t5.loc[code, end], code
+        assert (corner.space.factor(code).low, corner.space.factor(code).high) == \
+            (base.space.factor(code).low, base.space.factor(code).high)
+    assert corner.space.factor("G") == base.space.factor("G")
+    assert corner.straw == base.straw and corner.apparatus == base.apparatus
