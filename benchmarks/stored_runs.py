@@ -4,8 +4,9 @@ Groups the finished runs under ``runs/<campaign>/runs/`` by fidelity and paramet
 prints per group the runs by status, the angle's mean +- sd over the seeds with its 95 % CI,
 the equivalence verdict against the config's target (``strawcal.verdict``), the LIGGGHTS
 wall time per run and the fills' bulk density. Runs with at least two silhouette flanks
-steeper than 70 degrees (``strawcal.geometric.wall_flanks``: a pile that partly stands, with
-a wall beside a slope) are counted, and the verdict is repeated without them. Reads
+steeper than 70 degrees (``strawcal.verdict.partly_standing``: a pile that partly stands,
+with a wall beside a slope) are listed with their flanks; the verdict leaves them out of the
+mean and counts them, as it does standing columns. Reads
 result.json files only, so it can watch a running campaign, for
 example a verification at standard that has not ended yet. The folder is a campaign (its
 runs in ``runs/*/``) or a folder of ``strawcal simulate --out`` folders (``*/result.json``).
@@ -25,7 +26,7 @@ from pathlib import Path
 
 from strawcal.config import load_config
 from strawcal.geometric import wall_flanks
-from strawcal.verdict import equivalence_verdict, verdict_of_runs
+from strawcal.verdict import equivalence_verdict, partly_standing, verdict_of_runs
 
 
 def main() -> None:
@@ -69,15 +70,14 @@ def main() -> None:
             print(f"  {angles[0]:.2f} deg (n = 1)")
         if len(angles) > 1:
             print(f"  angles: {', '.join(f'{x:.2f}' for x in angles)}; sd {statistics.stdev(angles):.2f} deg")
-        ok = [r for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
-        walled = [r for r in ok if wall_flanks(r.get("image"))[0] >= 2]
+        walled = [r for r in runs if partly_standing(r)]
         if walled:
-            print(f"  partly standing (2 or more flanks above 70 deg): {len(walled)} of {len(ok)} runs, at "
-                  + ", ".join(f"{r['angle_deg']:.2f} deg ({wall_flanks(r.get('image'))[0]} of "
-                              f"{r['image'].get('n_flanks', '?')} flanks)" for r in walled))
-            rest = [r["angle_deg"] for r in ok if r not in walled]
-            if len(rest) >= 2:
-                print("  without them: " + equivalence_verdict(rest, cfg.target(), tol).sentence())
+            print(f"  partly standing (2 or more flanks above 70 deg): {len(walled)} of {len(angles)} runs "
+                  "with an angle, at " + ", ".join(f"{r['angle_deg']:.2f} deg ({wall_flanks(r.get('image'))[0]} of "
+                                                  f"{r['image'].get('n_flanks', '?')} flanks)" for r in walled))
+            if len(angles) >= 2:
+                print("  with them in the mean, for comparison: "
+                      + equivalence_verdict(angles, cfg.target(), tol).sentence())
 
 
 def _lift_speed(deck: Path) -> float | None:

@@ -535,7 +535,7 @@ def verify(opts):
         v = run_verify(cfg, out, ccd_dir=Path(opts["ccd_dir"]) if opts["ccd_dir"] else c.folder / "ccd",
                        evaluator=c.evaluator, n_seeds=opts["n_seeds"],
                        tolerance_percent=opts["tolerance_percent"])
-    click.echo(Verdict(**v.equivalence).sentence()
+    click.echo(Verdict.from_json(v.equivalence).sentence()
                + (f"; about {v.seeds_needed} seeds would verify it at this scatter (power 0.8)"
                   if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")
     _echo_intervals(v.verdict, v.parameter_intervals, cfg)
@@ -626,7 +626,7 @@ def calibrate(opts):
     v = s.verification
     if v and v.get("equivalence"):
         from strawcal.verdict import Verdict
-        click.echo(Verdict(**v["equivalence"]).sentence())
+        click.echo(Verdict.from_json(v["equivalence"]).sentence())
     state = "verified" if s.success else "NOT verified within tolerance"
     click.echo(f"{state} after {s.simulations_used} simulations: "
                + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "
@@ -691,7 +691,7 @@ def _calibrate_mfbo(opts):
                      max_verify=opts["max_verify"] or 40, log=log)
     v = s.verification
     if v:
-        click.echo(Verdict(**v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} deg)")
+        click.echo(Verdict.from_json(v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} deg)")
         _echo_intervals(v["verdict"], s.parameter_intervals, cfg)
     if s.out_of_range:
         click.echo("Stopped: " + out_of_range_sentence(s.out_of_range, s.target_angle_deg, s.fidelities[-1]))

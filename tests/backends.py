@@ -42,6 +42,16 @@ def standing_every_fourth_seed(parameters, seed):
     return paper_response(parameters, seed)
 
 
+def partly_standing_every_third_seed(parameters, seed):
+    """The paper stand-in, but for every seed divisible by 3 the column partly stands: two of
+    its four silhouette flanks are walls (above 70 deg), and its image angle is their mean
+    with the slopes, as a lump of real LIGGGHTS gives."""
+    if seed % 3 == 0:
+        views = [{"left_deg": 24.0, "right_deg": 84.0}, {"left_deg": 79.0, "right_deg": 30.0}]
+        return {"angle_deg": 54.25, "image": {"views": views, "n_flanks": 4}}
+    return paper_response(parameters, seed)
+
+
 def flaky_then_counting(parameters, seed):
     """Crashes at high restitution while $STRAWCAL_TEST_FLAKY=1; otherwise `counting`."""
     if os.environ.get("STRAWCAL_TEST_FLAKY") == "1" and parameters["restitution_straw_straw"] > 0.3:

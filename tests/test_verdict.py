@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 from strawcal_cli.main import main
 
-from strawcal.verdict import Target, equivalence_verdict, seeds_for_equivalence
+from strawcal.verdict import Target, equivalence_verdict, seeds_for_equivalence, verdict_of_runs
 
 
 def test_tost_verdicts_on_known_samples():
@@ -96,6 +96,34 @@ def test_a_verification_with_standing_columns_is_not_verified(tmp_path, monkeypa
     # at least half standing: the typical test at this set is no heap
     half = equivalence_verdict(angles[:3], 42.3, s["tolerance_deg"], n_standing=3)
     assert half.verdict == "rejected" and "3 of 6 columns stood" in half.sentence()
+
+
+def test_a_partly_standing_column_is_counted_not_averaged(tmp_path, monkeypatch, paper):
+    """A lump with walls above 70 deg has an image angle, but it stays out of the mean and
+    caps the verdict, as a standing column does; one steep flank alone does not."""
+    monkeypatch.chdir(tmp_path)
+    g = ["--set", "parameters.jkr_surface_energy.high=0.11"]
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(paper / "table10_ccd.csv"), "--factors", "C,E,G",
+                                  "--out", "ccd", *g])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["verify", "--from", "ccd", "--backend",
+                                  "python:tests.backends:partly_standing_every_third_seed", "--name", "v",
+                                  "--seeds", "12", "--out", "v", *g])
+    s = json.loads((tmp_path / "v" / "summary.json").read_text())
+    ok = [run for run in s["runs"] if run["status"] == "ok"]
+    lumps = [run["angle_deg"] for run in ok if run["angle_deg"] == 54.25]
+    heaps = [run["angle_deg"] for run in ok if run["angle_deg"] != 54.25]
+    assert len(ok) == 12 and len(lumps) == 4 and s["n_ok"] == 8
+    assert s["mean_angle_deg"] == pytest.approx(np.mean(heaps))
+    assert s["equivalence"]["n_partly_standing"] == 4 and s["equivalence"]["partly_standing_deg"] == lumps
+    assert equivalence_verdict(heaps, 42.3, s["tolerance_deg"]).verdict == "verified"
+    assert s["verdict"] == "consistent" and r.exit_code == 3, r.output
+    assert "4 of 12 columns partly stood (a wall beside a slope, not in the mean: 54.25" in r.output
+    # with the lumps in the mean the set would be rejected outright; as many lumps as heaps: rejected
+    assert equivalence_verdict(heaps + lumps, 42.3, s["tolerance_deg"]).verdict == "rejected"
+    assert equivalence_verdict(heaps[:4], 42.3, s["tolerance_deg"], partly_standing_deg=lumps).verdict == "rejected"
+    one_wall = {"status": "ok", "angle_deg": 45.0, "image": {"views": [{"left_deg": 20.0, "right_deg": 85.0}]}}
+    assert verdict_of_runs([one_wall] * 3, 45.0, 0.5).n_partly_standing == 0
 
 
 def _pile(path, slope_deg):

@@ -115,6 +115,10 @@ def run_task(task: Task) -> dict[str, Any]:
             res.reason = str(answer.get("reason", ""))
             if res.status not in ("ok", "failed", "timeout", "unstable", "standing"):
                 raise ValueError(f"returned unknown status {res.status!r}")
+            if "image" in answer:  # the views' flank angles, as `measure_views` gives them
+                if not isinstance(answer["image"], dict):
+                    raise ValueError(f"returned image {answer['image']!r}, not a dict of views")
+                res.image = answer["image"]
             answer = answer.get("angle_deg")
         if res.status == "ok":
             value = float(answer)

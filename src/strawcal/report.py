@@ -258,7 +258,7 @@ def _verify(sec: Section, s: VerifySummary, config: Config) -> None:
           "factors not calibrated stay at their defaults):")
     sec.table(rows, ["code", "parameter", "value", "source"])
     if s.equivalence:
-        sec.key(Verdict(**s.equivalence).sentence() + ".")
+        sec.key(Verdict.from_json(s.equivalence).sentence() + ".")
         sec.p(f"Rule: {s.equivalence['rule']}." + (
             f" At this scatter about {s.seeds_needed} seeds would verify a calibration that is on target "
             "(power 0.8)." if s.verdict != "verified" and s.seeds_needed else ""))
@@ -277,7 +277,7 @@ def _verify(sec: Section, s: VerifySummary, config: Config) -> None:
 def _bo(sec: Section, s: BOSummary) -> None:
     rep = s.noise["replicate_pooled_sd_deg"]
     if s.verification and s.verification.get("equivalence"):
-        sec.key(Verdict(**s.verification["equivalence"]).sentence() + ".")
+        sec.key(Verdict.from_json(s.verification["equivalence"]).sentence() + ".")
     sec.p(f"{s.simulations_used} simulations (budget {s.budget}), "
             f"{'verified' if s.success else 'NOT verified'} within {s.tolerance_deg:.3f} deg. Noise: GP "
             f"{s.noise['gp_white_noise_sd_deg']:.3f} deg, replicates "
@@ -315,7 +315,7 @@ def _bo(sec: Section, s: BOSummary) -> None:
 def _mfbo(sec: Section, s: MFBOSummary, config: Config) -> None:
     v = s.verification
     if v:
-        sec.key(Verdict(**v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} "
+        sec.key(Verdict.from_json(v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} "
                 f"deg; the goal was {s.ci_half_width_goal_deg:g}).")
     sec.p(f"Fidelities {' -> '.join(s.fidelities)} (verification at {s.fidelities[-1]} only), costs "
           + ", ".join(f"{f} {c:g}" for f, c in s.costs.items()) + f" per run; cost used {s.cost_used:g} of "
@@ -384,7 +384,7 @@ def _result(d: Path, config: Config, found: dict[str, StageSummary]) -> Section:
               "`strawcal verify` (after `ccd` or `pso-bp`) or `strawcal calibrate` gives a verdict.")
         return sec
     for c in cals:
-        sec.key(f"{c.label[0].upper() + c.label[1:]}: {Verdict(**c.equivalence).sentence()}.")
+        sec.key(f"{c.label[0].upper() + c.label[1:]}: {Verdict.from_json(c.equivalence).sentence()}.")
     best = cals[0]
     rejected = set_label(best.equivalence.get("verdict", "")) != "calibrated"
     units = _units(config)

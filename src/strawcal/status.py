@@ -89,7 +89,7 @@ def lock_holder(campaign_dir: Path) -> int | None:
 
 def _headline(s: StageSummary) -> str:
     def verdict(equivalence: dict[str, Any] | None) -> str:  # the verdict line the CLI and report print
-        return Verdict(**equivalence).sentence() if equivalence else "no verification"
+        return Verdict.from_json(equivalence).sentence() if equivalence else "no verification"
     lines: dict[type, Callable[[Any], str]] = {
         PBSummary: lambda s: f"significant: {', '.join(s.significant) or 'none'} (R2 {s.r2:.3f})",
         SteepestSummary: lambda s: f"best step {s.best_step}: {s.best_angle_deg:.2f} deg",

@@ -14,6 +14,14 @@ reproduce it, and the mean of the columns that did collapse lacks the steepest o
 With any standing column a set is at most ``consistent``; it is ``rejected`` when at least
 half the finished columns stood (the typical test at that set is then no heap at all).
 
+A column that partly stood (two or more silhouette flanks steeper than 70 degrees,
+``strawcal.geometric.wall_flanks``: a cohesive lump with a wall beside a slope) has an image
+angle, but that angle averages a wall and a slope, and no repetition of the physical test
+showed one. It is treated as a standing column: listed with its angle, left out of the mean,
+and counted in the cap above. Measured at standard (README, ``make standard`` from Table 5's
+corner): one such lump of 55.27 deg turned eight heaps of 35.25 deg (95 % CI 32.23-38.28,
+rejected) into a "consistent" 37.48 deg (CI 31.73-43.23).
+
 >>> v = equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5)
 >>> v.verdict, v.n_ok
 ('verified', 5)
@@ -23,24 +31,29 @@ half the finished columns stood (the typical test at that set is then no heap at
 'rejected'
 >>> equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5, n_standing=1).verdict
 'consistent'
+>>> equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5, partly_standing_deg=[55.3]).verdict
+'consistent'
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from scipy import stats
 
 from .errors import AnalysisError
+from .geometric import wall_flanks
 
 VERDICTS = ("verified", "consistent", "rejected")
 RULE = ("verified: the 90 % CI of the mean minus the target lies inside +-tolerance (two "
         "one-sided tests at 5 %); consistent: not verified, but the 95 % CI contains the target; "
-        "rejected: otherwise; with a standing column (no heap) at most consistent, rejected when "
-        "at least half the columns stood")
+        "rejected: otherwise; with a standing column (no heap) or a partly standing one (2 or more "
+        "flanks above 70 deg, not in the mean) at most consistent, rejected when at least half "
+        "the columns stood wholly or partly")
+PARTLY_STANDING_FLANKS = 2  # flanks steeper than geometric.STANDING_WALL_DEG that mark a lump
 POWER = 0.8  # the power at which verification sets are sized (true difference 0)
 
 
@@ -107,23 +120,47 @@ class Verdict:
     tolerance_deg: float
     n_standing: int = 0     # columns that stood: no angle, not in the mean (module doc)
     rule: str = RULE
+    # angles of the columns that partly stood (a wall beside a slope): not in the mean
+    partly_standing_deg: list[float] = field(default_factory=list)
+
+    @property
+    def n_partly_standing(self) -> int:
+        return len(self.partly_standing_deg)
+
+    @property
+    def n_finished(self) -> int:
+        """Every column the set judged: heaps, partly and wholly standing ones."""
+        return self.n_ok + self.n_standing + self.n_partly_standing
 
     def to_json(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "n_partly_standing": self.n_partly_standing}
+
+    @classmethod
+    def from_json(cls, data: Mapping) -> Verdict:
+        """The verdict a summary stored (``to_json``; older summaries lack the newer fields)."""
+        return cls(**{k: v for k, v in data.items() if k != "n_partly_standing"})
 
     def sentence(self) -> str:
         """One line that leads with the verdict."""
         if self.mean_angle_deg is None:
-            stood = f" ({self.n_standing} columns stood)" if self.n_standing else ""
-            return f"{self.verdict.upper()}: no verification run gave an angle{stood}"
+            stood = "; ".join(x for x in (f"{self.n_standing} columns stood" if self.n_standing else "",
+                                          self._partly_text()) if x)
+            return f"{self.verdict.upper()}: no verification run gave a heap" + (f" ({stood})" if stood else "")
         ci = (f"95 % CI {self.ci95_deg[0]:.2f}-{self.ci95_deg[1]:.2f} deg" if self.ci95_deg
               else "no interval from one seed")
         tgt = (f"target {self.target_angle_deg:g} deg (95 % CI {self.target_ci95_deg[0]:.2f}-"
                f"{self.target_ci95_deg[1]:.2f})" if self.target_ci95_deg else f"target {self.target_angle_deg:g} deg")
-        stood = (f"; {self.n_standing} of {self.n_ok + self.n_standing} columns stood (no heap, not in "
+        stood = (f"; {self.n_standing} of {self.n_finished} columns stood (no heap, not in "
                  "the mean)" if self.n_standing else "")
+        partly = f"; {self._partly_text()}" if self.partly_standing_deg else ""
         return (f"{self.verdict.upper()}: {self.mean_angle_deg:.2f} +- {self.sd_angle_deg:.2f} deg over "
-                f"{self.n_ok} seeds, {ci}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg{stood}")
+                f"{self.n_ok} seeds, {ci}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg{stood}{partly}")
+
+    def _partly_text(self) -> str:
+        if not self.partly_standing_deg:
+            return ""
+        return (f"{self.n_partly_standing} of {self.n_finished} columns partly stood (a wall beside a "
+                f"slope, not in the mean: {', '.join(f'{a:.2f}' for a in self.partly_standing_deg)} deg)")
 
 
 def _se_df(sd: float, n: int, target: Target) -> tuple[float, float]:
@@ -137,32 +174,55 @@ def _se_df(sd: float, n: int, target: Target) -> tuple[float, float]:
     return math.sqrt(v1 + v2), df
 
 
+def partly_standing(run: Mapping) -> bool:
+    """True for a finished run with an angle whose silhouettes show a wall: at least
+    ``PARTLY_STANDING_FLANKS`` flanks steeper than 70 degrees (the module doc).
+
+    >>> partly_standing({"status": "ok", "angle_deg": 55.3, "image": {"views": [
+    ...     {"left_deg": 20.1, "right_deg": 84.0}, {"left_deg": 77.5, "right_deg": 31.0}]}})
+    True
+    """
+    return (run.get("status") == "ok" and run.get("angle_deg") is not None
+            and wall_flanks(run.get("image"))[0] >= PARTLY_STANDING_FLANKS)
+
+
+def heap_angles(runs: Sequence[Mapping]) -> list[float]:
+    """The angles of the runs that collapsed into a heap: ``ok``, with an angle, not partly
+    standing. The angles a verification's mean and interval are made of."""
+    return [r["angle_deg"] for r in runs
+            if r["status"] == "ok" and r.get("angle_deg") is not None and not partly_standing(r)]
+
+
 def verdict_of_runs(runs: Sequence[Mapping], target: float | Target, tolerance_deg: float) -> Verdict:
     """The verdict of a verification set of finished runs (each with ``status`` and
-    ``angle_deg``): the angles of the ``ok`` runs, with the ``standing`` ones counted.
+    ``angle_deg``, and ``image`` where views were measured): the angles of the heaps, with the
+    ``standing`` and the partly standing columns counted.
 
     >>> runs = [{"status": "ok", "angle_deg": a} for a in (42.1, 42.5, 42.2)]
     >>> v = verdict_of_runs(runs + [{"status": "standing", "angle_deg": None}] * 3, 42.3, 0.5)
     >>> v.verdict, v.n_ok, v.n_standing
     ('rejected', 3, 3)
     """
-    angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
+    partly = [r["angle_deg"] for r in runs if partly_standing(r)]
     n_standing = sum(r["status"] == "standing" for r in runs)
-    return equivalence_verdict(angles, target, tolerance_deg, n_standing=n_standing)
+    return equivalence_verdict(heap_angles(runs), target, tolerance_deg, n_standing=n_standing,
+                               partly_standing_deg=partly)
 
 
 def equivalence_verdict(angles: Sequence[float], target: float | Target, tolerance_deg: float, *,
-                        n_standing: int = 0) -> Verdict:
-    """The verdict of a verification set of simulated ``angles``, with ``n_standing`` more
-    columns that stood (see the module doc)."""
+                        n_standing: int = 0, partly_standing_deg: Sequence[float] = ()) -> Verdict:
+    """The verdict of a verification set of simulated heap ``angles``, with ``n_standing``
+    more columns that stood and the angles of those that partly stood (see the module doc)."""
     t = target if isinstance(target, Target) else Target(float(target))
     if not (math.isfinite(tolerance_deg) and tolerance_deg > 0):
         raise AnalysisError(f"tolerance {tolerance_deg!r} deg must be a positive number")
     v = _angle_verdict(angles, t, tolerance_deg)
-    if not n_standing:
+    partly = [float(a) for a in partly_standing_deg]
+    not_heaps = int(n_standing) + len(partly)
+    if not not_heaps:
         return v
-    verdict = "rejected" if n_standing >= v.n_ok or v.verdict == "rejected" else "consistent"
-    return replace(v, verdict=verdict, n_standing=int(n_standing))
+    verdict = "rejected" if not_heaps >= v.n_ok or v.verdict == "rejected" else "consistent"
+    return replace(v, verdict=verdict, n_standing=int(n_standing), partly_standing_deg=partly)
 
 
 def _angle_verdict(angles: Sequence[float], t: Target, tolerance_deg: float) -> Verdict:

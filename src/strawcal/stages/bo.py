@@ -51,6 +51,7 @@ from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
 from ..verdict import (
     Target,
+    heap_angles,
     resolvable_deg,
     resolve_target,
     seeds_for_equivalence,
@@ -186,17 +187,17 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             while len(res) < n_v:
                 chunk = vseeds[len(res):len(res) + batch]
                 res += simulate(np.repeat(cand[None, :], len(chunk), axis=0), "verify", iteration, chunk)
-                got = [r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None]
+                got = heap_angles(res)
                 if got and abs(np.mean(got) - target) - tol > 2 * sigma_n / math.sqrt(len(got)):
                     break
-            angles = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
+            angles = np.array(heap_angles(res))
             if angles.size:
                 v = verdict_of_runs(res, config.target(), tol)
                 mean, sd = v.mean_angle_deg, v.sd_angle_deg
                 attempt = {"iteration": iteration, "coded": cand.tolist(),
                            "parameters": {f.name: float(v) for f, v in zip(space.factors, space.to_natural(cand[None, :])[0], strict=True)},
                            "verdict": v.verdict, "n": len(res), "n_ok": int(angles.size),
-                           "n_standing": v.n_standing,
+                           "n_standing": v.n_standing, "n_partly_standing": v.n_partly_standing,
                            "mean_angle_deg": mean, "sd_angle_deg": sd,
                            "standard_error_deg": sd / math.sqrt(angles.size) if angles.size > 1 else None,
                            "ci95_deg": v.ci95_deg, "tolerance_deg": tol, "equivalence": v.to_json(),

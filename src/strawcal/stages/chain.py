@@ -76,7 +76,7 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
         verify = run_verify(config, d / "verify", ccd_dir=source, evaluator=evaluator)
         if verify.equivalence:
             from ..verdict import Verdict
-            log(f"  {Verdict(**verify.equivalence).sentence()}")
+            log(f"  {Verdict.from_json(verify.equivalence).sentence()}")
     elif ccd:
         log(f"  {ccd.optimum.message}")
     log("stage 6/6: report")

@@ -45,7 +45,7 @@ from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
-from ..verdict import resolve_target, verdict_of_runs
+from ..verdict import heap_angles, resolve_target, verdict_of_runs
 from .artifacts import MFBOSummary, Optimum, out_of_range_sentence
 from .bo import reference_point
 from .common import atomic_stage, write_contact_sheet, write_csv
@@ -264,7 +264,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             while True:
                 chunk = vseeds[len(res):len(res) + batch]
                 res += simulate(np.repeat(cand[None, :], len(chunk), axis=0), high, "verify", iteration, chunk)
-                got = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
+                got = np.array(heap_angles(res))
                 if len(got) >= 3 and abs(got.mean() - target) - 3 * got.std(ddof=1) / math.sqrt(len(got)) > 0 \
                         and _half_width(got) < abs(got.mean() - target) / 2:
                     break  # clearly off the target
@@ -276,7 +276,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                         break
                     n_v = min(max_verify, len(res) + batch)
                     vseeds += [seed + 100_000 + len(history) + i for i in range(batch)]
-            angles = np.array([r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None])
+            angles = np.array(heap_angles(res))
             v = verdict_of_runs(res, config.target(), tol)
             width = _half_width(angles)
             verification = {"iteration": iteration, "fidelity": high, "coded": cand.tolist(),
@@ -285,6 +285,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                             "predicted_angle_deg": float(predict(cand[None, :])[0][0]),
                             "verdict": v.verdict, "mean_angle_deg": v.mean_angle_deg,
                             "sd_angle_deg": v.sd_angle_deg, "n_ok": v.n_ok, "n_standing": v.n_standing,
+                            "n_partly_standing": v.n_partly_standing,
                             "ci95_deg": v.ci95_deg,
                             "ci95_half_width_deg": width, "tolerance_deg": tol, "equivalence": v.to_json(),
                             "why": "confident" if confident else "budget reserve"}

@@ -12,7 +12,7 @@ from ..analysis.optimize import parameter_intervals
 from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
-from ..verdict import seeds_for_equivalence, verdict_of_runs
+from ..verdict import heap_angles, seeds_for_equivalence, verdict_of_runs
 from .artifacts import RunStatus, VerifyRun, VerifySummary, read_optimum
 from .common import atomic_stage, write_contact_sheet
 
@@ -32,8 +32,7 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
         raise AnalysisError(f"--seeds {n}: a verification needs at least one seed")
     seeds = [config.campaign.seed + 1000 + i for i in range(n)]  # fresh: not the design's seed
     results = evaluator.evaluate([opt.parameters] * n, seeds, "verification")
-    angles = np.array([r["angle_deg"] for r in results if r["status"] == RunStatus.OK
-                       and r.get("angle_deg") is not None], float)
+    angles = np.array(heap_angles(results), float)  # what the verdict's mean is made of
     target = config.campaign.target_angle_deg
     tol_pct = config.campaign.tolerance_percent if tolerance_percent is None else tolerance_percent
     if not (math.isfinite(tol_pct) and 0 < tol_pct <= 50):
