@@ -52,6 +52,15 @@ def partly_standing_every_third_seed(parameters, seed):
     return paper_response(parameters, seed)
 
 
+def two_fidelity_with_lumps(parameters, seed, fidelity="quick"):
+    """``two_fidelity``, but at "standard" with G above 0.02 J/m2 every third seed partly
+    stands: a lump of 60 deg with walls above 70 deg, as cohesive standard runs give."""
+    if fidelity == "standard" and parameters["jkr_surface_energy"] > 0.02 and seed % 3 == 0:
+        views = [{"left_deg": 25.0, "right_deg": 85.0}, {"left_deg": 80.0, "right_deg": 30.0}]
+        return {"angle_deg": 60.0, "image": {"views": views, "n_flanks": 4}}
+    return two_fidelity(parameters, seed, fidelity)
+
+
 def flaky_then_counting(parameters, seed):
     """Crashes at high restitution while $STRAWCAL_TEST_FLAKY=1; otherwise `counting`."""
     if os.environ.get("STRAWCAL_TEST_FLAKY") == "1" and parameters["restitution_straw_straw"] > 0.3:

@@ -76,6 +76,25 @@ def test_mfbo_stops_and_names_the_bound_when_the_target_lies_outside_the_range(t
     assert "lies above what standard reaches" in out_of_range_sentence(o, 42.3, "standard")
 
 
+def test_mfbo_fits_heaps_only_so_partly_standing_lumps_do_not_fake_a_reachable_target(tmp_path):
+    """Heaps at standard reach at most 35.5 deg with G <= 0.03 (as above); every third seed above
+    G = 0.02 is a lump of 60 deg. Averaged in, the lumps would put 42.3 deg within reach;
+    left out of the model (and of any verdict), the search stops as out of range."""
+    cfg = load_config(overrides={"parameters.jkr_surface_energy.high": 0.03,
+                                 "parameters.jkr_surface_energy.default": 0.02})
+    backend = "python:tests.backends:two_fidelity_with_lumps"
+    evs = {f: Evaluator(cfg, tmp_path / "c", fidelity=f, backend=backend, jobs=2) for f in ("quick", "standard")}
+    s = run_mfbo(cfg, tmp_path / "c" / "mfbo", evs, factors=["G"], costs={"quick": 1.0, "standard": 20.0},
+                 budget=2000, ci_half_width_deg=2.0)
+    import pandas as pd
+    h = pd.read_csv(tmp_path / "c" / "mfbo" / "history.csv")
+    lumps = h[h["partly_standing"]]
+    assert len(lumps) >= 1 and set(lumps["angle"]) == {60.0} and set(lumps["fidelity"]) == {"standard"}
+    assert not s.success and s.out_of_range is not None and s.out_of_range["side"] == "above"
+    assert s.out_of_range["measured_mean_deg"] < 38.0  # the heaps' mean, not the lumps'
+    assert all(a["verdict"] != "verified" for a in s.attempts)
+
+
 def test_mfbo_evaluators_keep_the_campaigns_settings_and_fill_each_run_its_own(tmp_path):
     ev = Evaluator(load_config(), tmp_path / "c", fidelity="tiny", jobs=3, retry_failed=True)
     assert ev.shared_packings  # the config's default

@@ -25,6 +25,12 @@ Loop, with the budget in cost units (one run costs its fidelity's cost):
    closest; once that point has been measured and the band still misses, the search stops
    and the summary's ``out_of_range`` names the bound to widen, rather than spending the
    budget on runs that cannot reach the target.
+
+The fits and the verification take heaps only: a column that stood has no angle, and one
+that partly stood (``strawcal.verdict.partly_standing``) keeps its angle in ``history.csv``
+(column ``partly_standing``) but stays out of the model, as out of the verdict's mean. At
+standard one such lump (53.96 deg at G = 0.172, among heaps of 35-46 deg) made G's effect
+look steep (README).
 """
 
 from __future__ import annotations
@@ -45,7 +51,7 @@ from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
-from ..verdict import heap_angles, resolve_target, verdict_of_runs
+from ..verdict import heap_angles, partly_standing, resolve_target, verdict_of_runs
 from .artifacts import MFBOSummary, Optimum, out_of_range_sentence
 from .bo import reference_point
 from .common import atomic_stage, write_contact_sheet, write_csv
@@ -205,6 +211,8 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                             **{f"{c}_coded": float(v) for c, v in zip(space.codes, xc, strict=True)},
                             **{c: float(v) for c, v in zip(space.codes, xn, strict=True)},
                             "status": r["status"], "angle": r["angle_deg"] if ok else math.nan,
+                            # a lump with walls: its angle is kept here, but the fits take heaps only
+                            "partly_standing": partly_standing(r),
                             "reason": r.get("reason", ""), "run_dir": r.get("run_dir", "")})
             spent[0] += costs[fidelity]
         write_csv(out_dir / "history.csv", pd.DataFrame(history))
@@ -221,7 +229,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     while spent[0] < budget:
         iteration += 1
         h = pd.DataFrame(history)
-        ok = h["angle"].notna()
+        ok = h["angle"].notna() & ~h["partly_standing"].astype(bool)  # heaps (verdict.heap_angles)
         lo_rows, hi_rows = h[ok & (h["fidelity"] == low)], h[ok & (h["fidelity"] == high)]
         cols = [f"{c}_coded" for c in space.codes]
         if low == high:
@@ -243,7 +251,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
         if edge is not None:
             tried = h[h["fidelity"] == high]  # standing or failed runs there count as tried
             near = tried[np.linalg.norm(tried[cols].to_numpy(float) - np.array(edge["coded"]), axis=1) <= EDGE_RADIUS]
-            got = near["angle"].dropna()
+            got = near["angle"][~near["partly_standing"].astype(bool)].dropna()
             edge["n_measured"], edge["n_tried"] = len(got), len(near)
             edge["measured_mean_deg"] = float(got.mean()) if len(got) else None
             if len(near) < batch and left >= batch * costs[high]:
