@@ -165,6 +165,22 @@ def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
     assert abs(noiseless(full) - 42.3) < 0.6  # the verified point really is near the target
 
 
+def test_bo_fits_heaps_only_and_a_lump_in_its_verification_caps_the_verdict(config, tmp_path):
+    """Every third seed partly stands (a 54.25 deg lump with walls): the GP learns the heaps'
+    0.25 deg noise, not the lumps', and a verification set with lumps is never verified."""
+    from strawcal.stages.bo import run_bo
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:partly_standing_every_third_seed", jobs=2)
+    s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=30)
+    h = pd.read_csv(tmp_path / "c" / "bo" / "history.csv")
+    assert h["partly_standing"].equals(h["seed"] % 3 == 0) and h["partly_standing"].any()
+    assert set(h.loc[h["partly_standing"], "angle"]) == {54.25}  # kept, flagged
+    assert 0.05 < s.noise["gp_white_noise_sd_deg"] < 0.8
+    lumpy = [a for a in s.attempts if a["n_partly_standing"]]
+    assert lumpy and all(a["verdict"] != "verified" for a in lumpy)
+    assert all(abs(a["mean_angle_deg"] - 54.25) > 5 for a in lumpy)  # the heaps' mean
+
+
 def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tmp_path):
     """At 5 deg of seed noise a 1 % verification needs ~230 seeds: the search says so, keeps the
     end of the budget for the largest allowed set, and reports its confidence interval."""

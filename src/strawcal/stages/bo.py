@@ -58,7 +58,15 @@ from ..verdict import (
     verdict_of_runs,
 )
 from .artifacts import BOSummary, Optimum, PBSummary
-from .common import atomic_stage, failed_dir, savefig, write_contact_sheet, write_csv
+from .common import (
+    atomic_stage,
+    failed_dir,
+    heap_mask,
+    history_row,
+    savefig,
+    write_contact_sheet,
+    write_csv,
+)
 
 
 def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1,
@@ -120,13 +128,11 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             next_seed[0] += len(pts)
         res = evaluator.evaluate(pts, seeds, f"BO {kind} {iteration}")
         for xc, r in zip(points_coded, res, strict=True):
-            ok = r["status"] == "ok" and r.get("angle_deg") is not None
             history.append({"simulation": len(history) + 1, "iteration": iteration, "kind": kind,
                             **{f"{c}_coded": float(v) for c, v in zip(space.codes, xc, strict=True)},
                             **{c: float(v) for c, v in zip(space.codes, space.to_natural(xc[None, :])[0],
                                                            strict=True)},
-                            "seed": r["seed"], "status": r["status"],
-                            "angle": r["angle_deg"] if ok else math.nan, "reason": r.get("reason", ""),
+                            "seed": r["seed"], **history_row(r), "reason": r.get("reason", ""),
                             "run_dir": r.get("run_dir", "")})
         out_dir.mkdir(parents=True, exist_ok=True)
         write_csv(out_dir / "history.csv", pd.DataFrame(history))  # kept up to date as it goes
@@ -142,11 +148,11 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     while len(history) < budget:
         iteration += 1
         h = pd.DataFrame(history)
-        ok = h["angle"].notna().to_numpy()
+        ok = heap_mask(h).to_numpy()
         X = h.loc[ok, [f"{c}_coded" for c in space.codes]].to_numpy(float)
         y = h.loc[ok, "angle"].to_numpy(float)
         if len(y) < 3:
-            raise AnalysisError(f"only {len(y)} of {len(h)} BO simulations gave an angle; see "
+            raise AnalysisError(f"only {len(y)} of {len(h)} BO simulations gave a heap (an angle, not a partly standing lump); see "
                                 f"{failed_dir(out_dir) / 'history.csv'}")
         gp = fit_noisy_gp(X, y, seed)
         sigma_n = noise_sd(gp)
@@ -236,7 +242,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
 
     h = pd.DataFrame(history)
     # history.csv is already current: simulate() rewrites it after every batch
-    ok = h["angle"].notna().to_numpy()
+    ok = heap_mask(h).to_numpy()
     X = h.loc[ok, [f"{c}_coded" for c in space.codes]].to_numpy(float)
     y = h.loc[ok, "angle"].to_numpy(float)
     gp = fit_noisy_gp(X, y, seed)

@@ -14,6 +14,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..store import atomic_write_text, staged_dir  # noqa: E402
+from ..verdict import partly_standing  # noqa: E402
 
 
 def atomic_stage(fn):
@@ -49,6 +50,20 @@ def write_contact_sheet(out_dir: Path, rows: list[dict[str, Any]], title: str) -
     entries = [{"label": label(i, r), "run_dir": r.get("run_dir") or "", "angle": r.get("angle"),
                 "status": r.get("status", "")} for i, r in enumerate(rows)]
     return contact_sheet(entries, Path(out_dir) / CONTACT_SHEET, title)
+
+
+def history_row(r: dict[str, Any]) -> dict[str, Any]:
+    """A finished run's outcome as a search's ``history.csv`` keeps it: ``status``, the
+    ``angle`` (NaN without one) and whether the column ``partly_standing`` (its angle is kept,
+    but the search's model takes heaps only: ``heap_mask``)."""
+    ok = r["status"] == "ok" and r.get("angle_deg") is not None
+    return {"status": r["status"], "angle": r["angle_deg"] if ok else np.nan,
+            "partly_standing": partly_standing(r)}
+
+
+def heap_mask(history: pd.DataFrame) -> pd.Series:
+    """The rows of a search's history that collapsed into a heap: an angle, not a lump."""
+    return history["angle"].notna() & ~history["partly_standing"].astype(bool)
 
 
 def write_csv(path: Path, df: pd.DataFrame) -> None:

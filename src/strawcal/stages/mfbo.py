@@ -51,10 +51,10 @@ from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
-from ..verdict import heap_angles, partly_standing, resolve_target, verdict_of_runs
+from ..verdict import heap_angles, resolve_target, verdict_of_runs
 from .artifacts import MFBOSummary, Optimum, out_of_range_sentence
 from .bo import reference_point
-from .common import atomic_stage, write_contact_sheet, write_csv
+from .common import atomic_stage, heap_mask, history_row, write_contact_sheet, write_csv
 
 # seconds per run on the 2-core build machine (README fidelity table): the default costs
 MEASURED_RUN_S = {"tiny": 4.8, "quick": 15.6, "standard": 600.0}
@@ -205,15 +205,11 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             next_seed[0] += len(pts)
         res = evaluators[fidelity].evaluate(pts, seeds, f"MFBO {kind} {iteration} ({fidelity})")
         for xc, xn, r in zip(np.atleast_2d(points_coded), nat, res, strict=True):
-            ok = r["status"] == "ok" and r.get("angle_deg") is not None
             history.append({"simulation": len(history) + 1, "iteration": iteration, "kind": kind,
                             "fidelity": fidelity, "cost": costs[fidelity], "seed": r["seed"],
                             **{f"{c}_coded": float(v) for c, v in zip(space.codes, xc, strict=True)},
                             **{c: float(v) for c, v in zip(space.codes, xn, strict=True)},
-                            "status": r["status"], "angle": r["angle_deg"] if ok else math.nan,
-                            # a lump with walls: its angle is kept here, but the fits take heaps only
-                            "partly_standing": partly_standing(r),
-                            "reason": r.get("reason", ""), "run_dir": r.get("run_dir", "")})
+                            **history_row(r), "reason": r.get("reason", ""), "run_dir": r.get("run_dir", "")})
             spent[0] += costs[fidelity]
         write_csv(out_dir / "history.csv", pd.DataFrame(history))
         return res
@@ -229,7 +225,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     while spent[0] < budget:
         iteration += 1
         h = pd.DataFrame(history)
-        ok = h["angle"].notna() & ~h["partly_standing"].astype(bool)  # heaps (verdict.heap_angles)
+        ok = heap_mask(h)
         lo_rows, hi_rows = h[ok & (h["fidelity"] == low)], h[ok & (h["fidelity"] == high)]
         cols = [f"{c}_coded" for c in space.codes]
         if low == high:
@@ -251,7 +247,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
         if edge is not None:
             tried = h[h["fidelity"] == high]  # standing or failed runs there count as tried
             near = tried[np.linalg.norm(tried[cols].to_numpy(float) - np.array(edge["coded"]), axis=1) <= EDGE_RADIUS]
-            got = near["angle"][~near["partly_standing"].astype(bool)].dropna()
+            got = near.loc[heap_mask(near), "angle"]
             edge["n_measured"], edge["n_tried"] = len(got), len(near)
             edge["measured_mean_deg"] = float(got.mean()) if len(got) else None
             if len(near) < batch and left >= batch * costs[high]:
