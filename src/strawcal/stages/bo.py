@@ -152,8 +152,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         X = h.loc[ok, [f"{c}_coded" for c in space.codes]].to_numpy(float)
         y = h.loc[ok, "angle"].to_numpy(float)
         if len(y) < 3:
-            raise AnalysisError(f"only {len(y)} of {len(h)} BO simulations gave a heap (an angle, not a partly standing lump); see "
-                                f"{failed_dir(out_dir) / 'history.csv'}")
+            raise AnalysisError(f"only {len(y)} of {len(h)} BO simulations gave a heap (an angle, not a "
+                                f"partly standing lump); see {failed_dir(out_dir) / 'history.csv'}")
         gp = fit_noisy_gp(X, y, seed)
         sigma_n = noise_sd(gp)
         design = verification_design(sigma_n, tol, max_verify, config.campaign.verification_seeds,
