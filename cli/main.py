@@ -516,7 +516,10 @@ def predict(opts):
 @simulation_options
 @out_option
 @click.option("--from", "ccd_dir", type=click.Path(file_okay=False), default=None,
-              help="A CCD, pso-bp or bo output folder (default: the campaign's ccd/).")
+              help="A CCD, pso-bp, bo or mfbo output folder (default: the campaign's ccd/).")
+@click.option("--at", "at", multiple=True, metavar="NAME=VALUE",
+              help="Verify this set instead of a stage's optimum: contact parameters (A-G or "
+                   "their names), the rest at the config's defaults; repeatable.")
 @click.option("--seeds", "n_seeds", type=click.IntRange(1, 10000), default=None,
               help="Verification seeds (default: config).")
 @click.option("--tolerance-percent", type=float, default=None,
@@ -527,14 +530,23 @@ def verify(opts):
 
     Exits 0 when verified (the 90 % CI of mean - target inside +-tolerance), 3 otherwise
     (consistent or rejected; the summary is written either way)."""
+    from strawcal.config import split_sets
     from strawcal.stages.verify import run_verify
     from strawcal.verdict import Verdict
 
+    at = None
+    if opts["at"]:
+        if opts["ccd_dir"]:
+            raise ConfigError("--at and --from both name the set to verify; give one of them")
+        at, dotted = split_sets(opts["at"], "--at")
+        if dotted:
+            raise ConfigError(f"--at {next(iter(dotted))}: --at takes contact parameters (A-G or "
+                              "their names); give config keys with --set")
     cfg, ctx, out = open_campaign(opts, "verify")
     with ctx as c:
         v = run_verify(cfg, out, ccd_dir=Path(opts["ccd_dir"]) if opts["ccd_dir"] else c.folder / "ccd",
                        evaluator=c.evaluator, n_seeds=opts["n_seeds"],
-                       tolerance_percent=opts["tolerance_percent"])
+                       tolerance_percent=opts["tolerance_percent"], at=at)
     click.echo(Verdict.from_json(v.equivalence).sentence()
                + (f"; about {v.seeds_needed} seeds would verify it at this scatter (power 0.8)"
                   if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")

@@ -8,6 +8,7 @@ import pytest
 from click.testing import CliRunner
 from strawcal_cli.main import main
 
+from strawcal.config import load_config
 from strawcal.verdict import Target, equivalence_verdict, seeds_for_equivalence, verdict_of_runs
 
 
@@ -74,6 +75,16 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     assert ("candidate, not calibrated (rejected): " if v3["verdict"] == "rejected" else "calibrated: ") in r.output
     r = CliRunner().invoke(main, ["report", "--name", "v", "--out", "."])
     assert r.exit_code == 0, r.output
+    # --at verifies a set given by hand: the CCD's optimum typed in is the same runs (reused)
+    # and the same verdict; factors it does not name stay at the config's defaults
+    at = [a for k, v in ccd["optimum"]["parameters"].items() for a in ("--at", f"{k}={v!r}")]
+    r = CliRunner().invoke(main, [*base[:1], *base[3:], *at, "--seeds", "8", "--out", "vat"])
+    assert r.exit_code == 0 and "8 reused" in r.output, r.output
+    vat = json.loads((tmp_path / "vat" / "summary.json").read_text())
+    assert vat["mean_angle_deg"] == s["mean_angle_deg"] and vat["verdict"] == "verified"
+    assert vat["source"].startswith("given: ") and vat["model"] == "given"
+    defaults = load_config(None).space.defaults()
+    assert vat["parameters"] == defaults | ccd["optimum"]["parameters"]
 
 
 def test_a_verification_with_standing_columns_is_not_verified(tmp_path, monkeypatch, paper):

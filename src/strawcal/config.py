@@ -650,14 +650,15 @@ def parse_value(text: str) -> Any:
         return text  # left as a string; validation rejects it where a number is required
 
 
-def split_sets(values: tuple[str, ...] | list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Split ``--set NAME=VALUE`` items into contact parameters (by name or code) and dotted
-    config keys; anything else is an error with a suggestion."""
+def split_sets(values: tuple[str, ...] | list[str],
+               option: str = "--set") -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split ``--set NAME=VALUE`` items (or another option's) into contact parameters (by name
+    or code) and dotted config keys; anything else is an error with a suggestion."""
     params, overrides = {}, {}
     known = set(ParameterSpace.KNOWN) | {c for c, _, _ in ParameterSpace.KNOWN.values()}
     for item in values:
         if "=" not in item:
-            raise ConfigError(f"--set {item!r} must look like NAME=VALUE, e.g. --set G=0.03")
+            raise ConfigError(f"{option} {item!r} must look like NAME=VALUE, e.g. {option} G=0.03")
         key, raw = item.split("=", 1)
         key = key.strip()
         value = parse_value(raw.strip())
@@ -666,7 +667,7 @@ def split_sets(values: tuple[str, ...] | list[str]) -> tuple[dict[str, Any], dic
         elif "." in key:
             overrides[key] = value
         else:
-            raise ConfigError(f"--set {key}: unknown parameter{_did_you_mean(key, sorted(known))}; use a "
+            raise ConfigError(f"{option} {key}: unknown parameter{_did_you_mean(key, sorted(known))}; use a "
                               "contact parameter (A-G or its name) or a dotted config key like "
                               "apparatus.lift_speed_m_s")
     return params, overrides

@@ -13,18 +13,24 @@ from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
 from ..verdict import heap_angles, seeds_for_equivalence, verdict_of_runs
-from .artifacts import RunStatus, VerifyRun, VerifySummary, read_optimum
+from .artifacts import Optimum, RunStatus, VerifyRun, VerifySummary, read_optimum
 from .common import atomic_stage, write_contact_sheet
 
 
 @atomic_stage
-def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evaluator,
-               n_seeds: int | None = None, tolerance_percent: float | None = None) -> VerifySummary:
+def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path | None, evaluator: Evaluator,
+               n_seeds: int | None = None, tolerance_percent: float | None = None,
+               at: dict[str, float] | None = None) -> VerifySummary:
     """Simulate an optimum with fresh seeds; the verdict, mean, CI and relative error.
 
     ``ccd_dir`` is a CCD, PSO-BP (the recommended surrogate's optimum) or BO stage folder.
+    ``at`` instead verifies a given set (contact parameters by code or name, the rest at the
+    config's defaults): a published set, say, or one whose stage folder is gone.
     """
-    opt, _ = read_optimum(ccd_dir)
+    if at is not None:
+        opt, source = given_point(config, at), "given: " + ", ".join(f"{k}={v:g}" for k, v in at.items())
+    else:
+        opt, source = read_optimum(ccd_dir)[0], str(ccd_dir)
     if not opt.reachable:
         raise AnalysisError(f"nothing to verify: {opt.message or 'no optimum'}")
     n = n_seeds or config.campaign.verification_seeds
@@ -44,7 +50,7 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
         half = 0.5 * (v.ci95_deg[1] - v.ci95_deg[0])
         intervals = parameter_intervals(opt.details["profiles"], opt.parameters, target, half)
     summary = VerifySummary(
-        source=str(ccd_dir), model=opt.model, parameters=opt.parameters, seeds=seeds,
+        source=source, model=opt.model, parameters=opt.parameters, seeds=seeds,
         target_angle_deg=target, predicted_angle_deg=opt.predicted_angle_deg,
         runs=[VerifyRun(r["seed"], RunStatus.of(r["status"]), r.get("angle_deg"), r.get("reason", ""),
                         r.get("run_dir", "")) for r in results],
@@ -60,3 +66,11 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path, evaluator: Evalu
                                    "status": r["status"]} for r in results], "Verification: the final piles")
     summary.write(out_dir)
     return summary
+
+
+def given_point(config: Config, at: dict[str, float]) -> Optimum:
+    """The config's defaults with the values of ``at``, as an optimum with no model behind it."""
+    space = config.space
+    point = space.defaults() | {space.factor(k).name: v for k, v in at.items()}
+    space.validate_point(point)
+    return Optimum(model="given", reachable=True, parameters=point, rule="given on the command line")
