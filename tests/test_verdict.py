@@ -1,6 +1,7 @@
 """Verification as an equivalence test, and a target with its own uncertainty."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -87,18 +88,22 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     assert vat["parameters"] == defaults | ccd["optimum"]["parameters"]
 
 
-def test_a_verification_with_standing_columns_is_not_verified(tmp_path, monkeypatch, paper):
-    """The angles of the columns that collapsed would verify; the two that stood make the set
-    consistent at most, and the output says so."""
-    monkeypatch.chdir(tmp_path)
+def _verify_paper_optimum(paper, backend):
+    """The paper's CCD optimum (Table 10 replayed) verified over 12 seeds of a stand-in."""
     g = ["--set", "parameters.jkr_surface_energy.high=0.11"]
     r = CliRunner().invoke(main, ["ccd", "--responses", str(paper / "table10_ccd.csv"), "--factors", "C,E,G",
                                   "--out", "ccd", *g])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["verify", "--from", "ccd", "--backend",
-                                  "python:tests.backends:standing_every_fourth_seed", "--name", "v",
-                                  "--seeds", "12", "--out", "v", *g])
-    s = json.loads((tmp_path / "v" / "summary.json").read_text())
+    r = CliRunner().invoke(main, ["verify", "--from", "ccd", "--backend", f"python:tests.backends:{backend}",
+                                  "--name", "v", "--seeds", "12", "--out", "v", *g])
+    return r, json.loads(Path("v/summary.json").read_text())
+
+
+def test_a_verification_with_standing_columns_is_not_verified(tmp_path, monkeypatch, paper):
+    """The angles of the columns that collapsed would verify; the two that stood make the set
+    consistent at most, and the output says so."""
+    monkeypatch.chdir(tmp_path)
+    r, s = _verify_paper_optimum(paper, "standing_every_fourth_seed")
     angles = [run["angle_deg"] for run in s["runs"] if run["status"] == "ok"]
     assert len(angles) == s["n_ok"] == 9 and s["equivalence"]["n_standing"] == 3
     assert equivalence_verdict(angles, 42.3, s["tolerance_deg"]).verdict == "verified"
@@ -113,14 +118,7 @@ def test_a_partly_standing_column_is_counted_not_averaged(tmp_path, monkeypatch,
     """A lump with walls above 70 deg has an image angle, but it stays out of the mean and
     caps the verdict, as a standing column does; one steep flank alone does not."""
     monkeypatch.chdir(tmp_path)
-    g = ["--set", "parameters.jkr_surface_energy.high=0.11"]
-    r = CliRunner().invoke(main, ["ccd", "--responses", str(paper / "table10_ccd.csv"), "--factors", "C,E,G",
-                                  "--out", "ccd", *g])
-    assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["verify", "--from", "ccd", "--backend",
-                                  "python:tests.backends:partly_standing_every_third_seed", "--name", "v",
-                                  "--seeds", "12", "--out", "v", *g])
-    s = json.loads((tmp_path / "v" / "summary.json").read_text())
+    r, s = _verify_paper_optimum(paper, "partly_standing_every_third_seed")
     ok = [run for run in s["runs"] if run["status"] == "ok"]
     lumps = [run["angle_deg"] for run in ok if run["angle_deg"] == 54.25]
     heaps = [run["angle_deg"] for run in ok if run["angle_deg"] != 54.25]
