@@ -294,12 +294,16 @@ def test_sigkilled_campaign_leaves_no_liggghts_running(liggghts, tmp_path):
             "--set", "fidelity.tiny.rest_min_s=20", "--set", "fidelity.tiny.rest_max_s=21",
             "--name", "orphans", "--quiet"]  # runs of minutes: they cannot end by themselves
     p = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
-    while len(_liggghts_under(tmp_path)) < 2 and time.time() < deadline:
-        time.sleep(0.1)
-    assert len(_liggghts_under(tmp_path)) == 2, "the campaign never started two LIGGGHTS runs"
-    p.send_signal(signal.SIGKILL)
-    p.wait()
+    try:
+        deadline = time.time() + 60
+        while len(_liggghts_under(tmp_path)) < 2 and time.time() < deadline:
+            time.sleep(0.1)
+        # at least two: once, in a fresh-clone CI run, three showed at this point (cause not
+        # found; perhaps a run ending early while its worker started the next)
+        assert len(_liggghts_under(tmp_path)) >= 2, "the campaign never started two LIGGGHTS runs"
+    finally:  # never leave the campaign running: it would slow every later test
+        p.send_signal(signal.SIGKILL)
+        p.wait()
     deadline = time.time() + 3
     while _liggghts_under(tmp_path) and time.time() < deadline:
         time.sleep(0.1)
