@@ -92,7 +92,9 @@ $(DIR)/bo/summary.json: $(CONFIG)
 #   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
 #     MF_ARGS="--budget 500 --factors G"
 # its verification at G = 0.0868 came out consistent, 37.48 +- 7.48 deg (n = 9, 95 % CI 31.73-43.23) on one
-# partly standing heap; the other 8 gave 35.25 deg, CI 32.23-38.28, rejected.
+# partly standing heap; the other 8 gave 35.25 deg, CI 32.23-38.28, rejected. Ten fresh seeds
+# there under the rule that leaves such lumps out (README, 2026-12-19, verify --at G=0.08678):
+# rejected, 34.50 +- 4.08 deg over 9 heaps, 95 % CI 31.36-37.64, one lump of 63.3 deg.
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
