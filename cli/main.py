@@ -421,7 +421,7 @@ def ccd(opts):
                     responses=Path(responses) if responses else None, coded=opts["coded"],
                     evaluator=c.evaluator, target=opts["target"], region=opts["region"],
                     replicates=opts["replicates"])
-    click.echo(f"R2 {s.r2:.4f}, adj R2 {s.adj_r2:.4f}, pred R2 {s.pred_r2:.4f}, C.V. {s.cv_percent:.3f} %, "
+    click.echo(f"R2 {s.r2:.4f}, adj R2 {s.adj_r2:.4f}, pred R2 {s.pred_r2_text()}, C.V. {s.cv_percent:.3f} %, "
                f"adeq precision {s.adeq_precision:.2f}; {s.design['kind']} design, alpha "
                f"{s.design['alpha']:.5g}")
     click.echo(s.equation_coded)

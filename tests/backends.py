@@ -52,6 +52,15 @@ def partly_standing_every_third_seed(parameters, seed):
     return paper_response(parameters, seed)
 
 
+def lumps_at_high_b_and_g(parameters, seed):
+    """The paper stand-in, but a column with G above 0.075 J/m2 and B above 0.56 partly stands
+    (a 58 deg lump with walls): 3 of the 12 Plackett-Burman runs, 1 corner of a CCD in B, G."""
+    if parameters["jkr_surface_energy"] > 0.075 and parameters["static_friction_straw_straw"] > 0.56:
+        views = [{"left_deg": 26.0, "right_deg": 86.0}, {"left_deg": 82.0, "right_deg": 38.0}]
+        return {"angle_deg": 58.0, "image": {"views": views, "n_flanks": 4}}
+    return paper_response(parameters, seed)
+
+
 def two_fidelity_with_lumps(parameters, seed, fidelity="quick"):
     """``two_fidelity``, but at "standard" with G above 0.02 J/m2 every third seed partly
     stands: a lump of 60 deg with walls above 70 deg, as cohesive standard runs give."""

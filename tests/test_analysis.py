@@ -9,6 +9,7 @@ from strawcal_cli.main import main
 from strawcal.analysis.models import fit_rsm, pb_anova
 from strawcal.design.doe import central_composite, plackett_burman, steepest_ascent_path
 from strawcal.errors import AnalysisError, InputError
+from strawcal.stages.artifacts import CCDSummary
 from strawcal.stages.ccd import run_ccd
 from strawcal.stages.pb import run_pb
 from strawcal.stages.steepest import run_steepest
@@ -196,3 +197,24 @@ def test_ccd_warns_when_noise_dominates(config, paper, tmp_path):
     good = run_ccd(config, tmp_path / "g", responses=paper / "table10_ccd.csv", coded=True,
                    factors=["C", "E", "G"])
     assert good.warnings == []
+
+
+def test_a_run_with_leverage_one_leaves_the_predicted_r2_undefined(config, tmp_path):
+    """A 2-factor CCD that lost three of its eight non-centre runs keeps five of them and the
+    centre: six distinct points for six terms, so each of the five alone pins the fit. PRESS
+    and the predicted R2 are then undefined (Design-Expert: "not defined"), not -inf."""
+    m, kinds = central_composite(2, 5)
+    d = pd.DataFrame({"run": np.arange(1, len(m) + 1), "Cc": m[:, 0], "Gc": m[:, 1],
+                      "angle": 40 + 3 * m[:, 0] - 2 * m[:, 1]
+                      + np.random.default_rng(0).normal(0, 1, len(m)), "point_type": kinds})
+    d.loc[[0, 1, 2], "angle"] = np.nan
+    f = tmp_path / "lost.csv"
+    d.to_csv(f, index=False)
+    s = run_ccd(config, tmp_path / "o", responses=f, coded=True, factors=["C", "G"])
+    assert s.n_used == 10 and np.isnan(s.pred_r2) and s.pred_r2_text() == "undefined"
+    assert any("undefined: run(s) 4, 5, 6, 7, 8 have leverage 1" in w for w in s.warnings)
+    back = CCDSummary.read(tmp_path / "o")
+    assert back.pred_r2 is None and back.pred_r2_text() == "undefined"
+    r = CliRunner().invoke(main, ["ccd", "--responses", str(f), "--coded", "--factors", "C,G",
+                                  "--out", str(tmp_path / "cli")])
+    assert r.exit_code == 0 and "pred R2 undefined" in r.output, r.output

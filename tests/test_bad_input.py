@@ -27,6 +27,7 @@ def files(tmp_path_factory):
     (d / "binary.csv").write_bytes(bytes(range(256)) * 4)
     t10 = pd.read_csv(PAPER / "table10_ccd.csv")
     t10.assign(Cc=t10["Cc"] * 2).to_csv(d / "ccd_beyond.csv", index=False)
+    t10.assign(partly_standing=["maybe"] + ["False"] * (len(t10) - 1)).to_csv(d / "flag.csv", index=False)
     (d / "invalid.toml").write_text("[campaign\nname = 1\n")
     (d / "outside.toml").write_text("[parameters.jkr_surface_energy]\ndefault = 0.5\n")
     (d / "cycle_a.toml").write_text('base = "cycle_b.toml"\n')
@@ -102,6 +103,8 @@ CASES = [
       "--name", "{d}/c2"], 2, "cannot be read as a summary"),
     (["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--coded", "--factors", "C,E,G",
       "--target", "nan", "--out", "{d}/out9"], 5, "must be a finite angle"),
+    (["ccd", "--responses", "{d}/flag.csv", "--coded", "--factors", "C,E,G", "--out", "{d}/outflag"],
+     2, "partly_standing on line 2 is 'maybe'; write True or False"),
     (["ccd", "--responses", "{d}/ccd_beyond.csv", "--coded", "--factors", "C,E,G", "--out", "{d}/out10"],
      2, "lies outside +-1.732"),
     (["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--region", "axial"], 2, "Invalid value"),

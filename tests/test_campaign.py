@@ -389,6 +389,33 @@ def test_one_significant_factor_still_gives_a_response_surface(config, tmp_path)
     assert ccd.n_used == 4 + 4 + config.campaign.ccd_center_points
 
 
+def test_the_classic_chain_fits_heaps_only_and_names_the_lumps_it_left_out(config, tmp_path):
+    """Where B and G are both high the column partly stands (a 58 deg lump): PB, the CCD and
+    the surrogates keep the lump in results.csv, flagged, and fit the heaps alone."""
+    from strawcal.analysis.models import pb_anova
+    from strawcal.stages.ccd import run_ccd
+    from strawcal.stages.psobp import load_ccd_data
+
+    ev = Evaluator(config, tmp_path / "c", backend="python:tests.backends:lumps_at_high_b_and_g", jobs=2)
+    pb = run_pb(config, tmp_path / "c" / "pb", evaluator=ev)
+    t = pd.read_csv(tmp_path / "c" / "pb" / "results.csv")
+    lumps = t[t["partly_standing"]]
+    assert len(lumps) == 3 and set(lumps["angle"]) == {58.0} and set(lumps["status"]) == {"ok"}
+    assert pb.n_partly_standing == 3 and pb.n_used == 9 and not pb.narrowed
+    assert sorted(pb.dropped) == sorted(f"run {r}: partly standing (58.00 deg averages a wall and a slope; "
+                                        "not in the fit)" for r in lumps["run"])
+    heaps = t[~t["partly_standing"]]
+    codes = list(pb.factors)
+    x = heaps[[f"{c}_coded" for c in codes]].set_axis(codes, axis=1).reset_index(drop=True)
+    assert pb.effects == pytest.approx(pb_anova(x, heaps["angle"].to_numpy(), pb.alpha).effects.to_dict())
+    ccd = run_ccd(config, tmp_path / "c" / "ccd", factors=["B", "G"], evaluator=ev)
+    assert ccd.n_runs == 17 and ccd.n_used == 16 and "partly standing" in ccd.dropped[0]
+    # the surrogates (PSO-BP, the GP, the quadratic's CV) read the CCD's results.csv
+    _, y, _, _, dropped, _ = load_ccd_data(config, responses=None, coded=False,
+                                           ccd_dir=tmp_path / "c" / "ccd", factors=None)
+    assert len(y) == 16 and 58.0 not in y and dropped == ["line 5: partly standing (58.00 deg, not a heap)"]
+
+
 def test_two_density_matches_at_once_run_the_fills_once(tmp_path, monkeypatch):
     """Two processes (here threads) that need the same bulk-density match: the second waits
     for the first and reads its record; no fill runs twice or is deleted under the other."""

@@ -110,7 +110,7 @@ def test_bad_inputs(config, paper, tmp_path):
     nan = tmp_path / "nan.csv"
     d.assign(angle=d["angle"].where(d.index != 3)).to_csv(nan, index=False)
     s = run_pso_bp(config, tmp_path / "d", responses=nan, factors=["C", "E", "G"])
-    assert s.n_runs == 22 and s.dropped == ["line 5"]
+    assert s.n_runs == 22 and s.dropped == ["line 5: empty angle"]
 
 
 def test_cli_pso_bp_and_predict(paper, tmp_path):

@@ -184,7 +184,8 @@ def contact_sheet(entries: list[dict[str, Any]], path: Path, title: str, *, colu
                   thumb_px: int = 200) -> Path | None:
     """One PNG with a thumbnail of every run's final pile (its first side view, fitted flanks
     drawn) and its angle or status; ``entries`` have ``label``, ``run_dir``, ``angle`` and
-    ``status``. None when no run has rendered views."""
+    ``status``, and ``partly_standing`` for a lump (its angle, marked, in orange). None when no
+    run has rendered views."""
     import cv2
 
     from .profile import write_png
@@ -213,9 +214,11 @@ def contact_sheet(entries: list[dict[str, Any]], path: Path, title: str, *, colu
         sheet[y0:y0 + thumb_h, x0:x0 + thumb_px] = cell
         angle = e.get("angle")
         ok = angle is not None and math.isfinite(angle)
-        caption = f"{e['label']}: {angle:.1f} deg" if ok else f"{e['label']}: {e.get('status', '?')}"
+        lump = ok and bool(e.get("partly_standing"))
+        caption = (f"{e['label']}: {angle:.1f} deg, lump" if lump else f"{e['label']}: {angle:.1f} deg"
+                   if ok else f"{e['label']}: {e.get('status', '?')}")
         cv2.putText(sheet, caption[:30], (x0 + 6, y0 + thumb_h + 22), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    (0, 0, 0) if ok else (0, 0, 190), 1, cv2.LINE_AA)
+                    (0, 110, 220) if lump else (0, 0, 0) if ok else (0, 0, 190), 1, cv2.LINE_AA)
         cv2.rectangle(sheet, (x0, y0), (x0 + thumb_px - 1, y0 + thumb_h + cap_h - 1), (200, 200, 200), 1)
     write_png(path, sheet)
     return path

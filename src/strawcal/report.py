@@ -166,6 +166,12 @@ def _replication(sec: Section, rep: dict[str, Any]) -> None:
         sec.warning(rep["note"])
 
 
+def _not_fitted(sec: Section, dropped: list[str]) -> None:
+    """The runs a fit left out (failed, standing, partly standing lumps) and why."""
+    if dropped:
+        sec.p(f"Not in the fit ({len(dropped)}): " + "; ".join(dropped) + ".")
+
+
 def _units(config: Config) -> dict[str, str]:
     return {f.name: f.unit for f in config.space.factors}
 
@@ -183,6 +189,7 @@ def _pb(sec: Section, s: PBSummary, sdir: Path) -> None:
             f"{' > '.join(s.ranking)}.")
     sec.p(f"Levels: {s.coding}.")
     _replication(sec, s.replication)
+    _not_fitted(sec, s.dropped)
     if s.curvature:
         sec.p(f"Curvature (centre points against the factorial mean): F = {s.curvature['F']:.3g}, "
               f"p = {s.curvature['p']:.3g}.")
@@ -196,10 +203,11 @@ def _steepest(sec: Section, s: SteepestSummary, sdir: Path) -> None:
         sec.p(f"Each step ran {s.replicates} seeds; its angle is their mean (sd and n beside it).")
     sec.table(s.steps, [*s.factors, "angle", *(["angle_sd", "n"] if s.replicates > 1 else []),
                         "relative_error_percent", "status"])
+    _not_fitted(sec, s.dropped)
 
 
 def _ccd(sec: Section, s: CCDSummary, sdir: Path) -> None:
-    sec.p(f"R2 {s.r2:.4f}, adjusted R2 {s.adj_r2:.4f}, predicted R2 {s.pred_r2:.4f}, C.V. "
+    sec.p(f"R2 {s.r2:.4f}, adjusted R2 {s.adj_r2:.4f}, predicted R2 {s.pred_r2_text()}, C.V. "
           f"{s.cv_percent:.3f} %, adequate precision {s.adeq_precision:.2f}. Design: "
           f"{s.design['kind']}, alpha {s.design['alpha']:.5g} (from the data); the optimum was "
           f"searched in the {s.design['search_region']}.")
@@ -216,6 +224,7 @@ def _ccd(sec: Section, s: CCDSummary, sdir: Path) -> None:
     for w in s.warnings:
         sec.warning(w)
     _replication(sec, s.replication)
+    _not_fitted(sec, s.dropped)
     pe = s.lack_of_fit
     if pe.get("pure_error_df"):
         sec.p(f"Pure error: sd {math.sqrt(pe['pure_error_ss'] / pe['pure_error_df']):.2f} deg over "

@@ -2,8 +2,9 @@
 
 Columns: one per factor, by code (``A``..``G``) or by name (``rolling_friction_straw_straw``),
 natural units unless ``coded``; an ``angle`` column in degrees. Other columns (run,
-point_type, ...) are kept. Rows whose angle is empty or NaN (failed runs) are dropped and
-listed.
+point_type, ...) are kept. Rows whose angle is empty or NaN (failed runs) and rows flagged
+``partly_standing`` (a lump whose angle averages a wall and a slope, ``strawcal.verdict``) are
+dropped and listed.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class Responses:
 # columns a responses file may hold besides factors and the angle: what strawcal's own
 # results.csv files and the paper's tables carry (kept in ``Responses.extra``)
 OTHER_COLUMNS = ("run", "step", "std_order", "point_type", "block", "seed", "status", "reason",
-                 "run_id", "run_dir", "angle_sd", "relative_error_percent", "note")
+                 "run_id", "run_dir", "angle_sd", "relative_error_percent", "note", "partly_standing")
 CODED_SUFFIXES = ("c", "_coded")
 
 
@@ -72,6 +73,20 @@ def _classify(columns, space: ParameterSpace, path: Path) -> dict[str, tuple[str
             seen[(kind, code)] = key
         out[col] = (kind, code)
     return out
+
+
+def _flags(column: pd.Series, path: Path) -> np.ndarray:
+    """A true/false column (strawcal writes ``True``/``False``; 1/0 and an empty cell, false,
+    are accepted) as booleans; anything else is an error naming the line."""
+    text = column.astype(str).str.strip().str.lower()
+    truth = {"true": True, "1": True, "1.0": True, "false": False, "0": False, "0.0": False,
+             "nan": False, "": False}
+    bad = ~text.isin(list(truth))
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy())[0])
+        raise InputError(f"{str(path)!r}: partly_standing on line {i + 2} is {column.iloc[i]!r}; write "
+                         "True or False (1 or 0)")
+    return text.map(truth).to_numpy(bool)
 
 
 def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = False,
@@ -154,9 +169,12 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
                              f"{i + 2} lies outside +-{coded_limit:.5g} (the design's reach); coded levels "
                              "run from -1 (low) to +1 (high), or +-alpha for axial points. Fix the level,"
                              " or drop --coded if the file is in natural units.")
-    nan_angle = df["angle"].isna()
-    dropped = [f"line {i + 2}" for i in np.flatnonzero(nan_angle.to_numpy())]
-    df = df[~nan_angle].reset_index(drop=True)
+    nan_angle = df["angle"].isna().to_numpy()
+    lump = _flags(df["partly_standing"], p) if "partly_standing" in df else np.zeros(len(df), bool)
+    dropped = [f"line {i + 2}: " + ("empty angle" if nan_angle[i] else
+                                    f"partly standing ({df['angle'].iloc[i]:.2f} deg, not a heap)")
+               for i in np.flatnonzero(nan_angle | lump)]
+    df = df[~(nan_angle | lump)].reset_index(drop=True)
     sub = space.subset(wanted)
     levels = None
     if coded:

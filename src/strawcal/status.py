@@ -93,7 +93,7 @@ def _headline(s: StageSummary) -> str:
     lines: dict[type, Callable[[Any], str]] = {
         PBSummary: lambda s: f"significant: {', '.join(s.significant) or 'none'} (R2 {s.r2:.3f})",
         SteepestSummary: lambda s: f"best step {s.best_step}: {s.best_angle_deg:.2f} deg",
-        CCDSummary: lambda s: f"R2 {s.r2:.3f}, predicted R2 {s.pred_r2:.3f}",
+        CCDSummary: lambda s: f"R2 {s.r2:.3f}, predicted R2 {s.pred_r2_text(3)}",
         SurrogateSummary: lambda s: f"recommended {s.recommended_model}",
         VerifySummary: lambda s: verdict(s.equivalence),
         BOSummary: lambda s: f"{s.simulations_used} simulations; {verdict((s.verification or {}).get('equivalence'))}",

@@ -200,6 +200,7 @@ class RSMResult:
     space: ParameterSpace | None = field(repr=False)   # the coding; None: natural = coded
     model: object = field(repr=False, compare=False)
     n_blocks: int = 1
+    leverage_one: tuple[int, ...] = ()   # rows (0-based) with leverage 1: no PRESS, no pred R2
 
     def predict_coded(self, x: np.ndarray) -> np.ndarray:
         X = sm.add_constant(quadratic_matrix(x, self.names).to_numpy(), has_constant="add")
@@ -280,11 +281,11 @@ def fit_rsm(coded: pd.DataFrame, y: np.ndarray, space: ParameterSpace | None = N
                  "mean_sq": math.nan, "F": math.nan, "p": math.nan})
     anova = pd.DataFrame(rows, columns=ANOVA_COLUMNS)
 
+    # PRESS and the predicted R2 are undefined where a run has leverage 1 (it alone pins a
+    # term, so leaving it out cannot predict it); Design-Expert reports them as "not defined"
     h = model.get_influence().hat_matrix_diag
-    if np.any(h >= 1 - 1e-10):
-        press = math.inf
-    else:
-        press = float(np.sum((model.resid / (1 - h)) ** 2))
+    leverage_one = tuple(int(i) for i in np.flatnonzero(h >= 1 - 1e-10))
+    press = math.nan if leverage_one else float(np.sum((model.resid / (1 - h)) ** 2))
     tss = model.centered_tss
     yhat = model.fittedvalues
     # Design-Expert adequate precision: range of predictions over the design points divided
@@ -296,7 +297,8 @@ def fit_rsm(coded: pd.DataFrame, y: np.ndarray, space: ParameterSpace | None = N
     return RSMResult(
         names=names, anova=anova, coefficients_coded=coefs, coefficients_natural=natural,
         r2=float(model.rsquared), adj_r2=float(model.rsquared_adj),
-        pred_r2=float(1 - press / tss) if math.isfinite(press) else -math.inf, press=press,
+        pred_r2=float(1 - press / tss) if math.isfinite(press) else math.nan, press=press,
+        leverage_one=leverage_one,
         cv_percent=float(math.sqrt(mse) / y.mean() * 100), adeq_precision=adeq,
         std_dev=float(math.sqrt(mse)), mean=float(y.mean()), lack_of_fit=lof,
         space=space, model=model, n_blocks=bc.shape[1] + 1 if bc.size else 1)

@@ -163,6 +163,7 @@ class PBSummary(StageSummary):
     narrowed: list[dict[str, Any]] = field(default_factory=list)
     replication: dict[str, Any] = field(default_factory=dict)   # N, how chosen, noise, power, cost
     curvature: dict[str, float] | None = None                   # with centre points
+    n_partly_standing: int = 0           # lumps with an angle, left out of the fit (``dropped``)
 
 
 @dataclass(frozen=True)
@@ -201,8 +202,8 @@ class CCDSummary(StageSummary):
     n_used: int
     r2: float
     adj_r2: float
-    pred_r2: float
-    press: float
+    pred_r2: float | None                 # None (null): undefined, a run has leverage 1
+    press: float | None
     cv_percent: float
     adeq_precision: float
     std_dev: float
@@ -221,6 +222,11 @@ class CCDSummary(StageSummary):
     @classmethod
     def _decode(cls, values):
         return {**values, "optimum": Optimum.from_json(values["optimum"])}
+
+    def pred_r2_text(self, digits: int = 4) -> str:
+        """The predicted R2 for a line of text, or "undefined" (a run with leverage 1)."""
+        v = self.pred_r2
+        return "undefined" if v is None or v != v else f"{v:.{digits}f}"
 
 
 @dataclass(frozen=True)

@@ -138,7 +138,9 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
             space = region_space(config, ccd_region)
             coded_x = pd.DataFrame(space.to_coded(resp.natural.to_numpy(float)), columns=space.codes)
         natural = pd.DataFrame(space.to_natural(coded_x.to_numpy(float)), columns=space.codes)
-        table = pd.DataFrame({"run": np.arange(1, len(resp.angle) + 1)})
+        # the file's own run numbers where it has them (warnings and drops name runs by them)
+        table = pd.DataFrame({"run": resp.extra["run"].to_numpy() if "run" in resp.extra
+                              else np.arange(1, len(resp.angle) + 1)})
         for c in space.codes:
             table[c] = natural[c]
         for c in space.codes:
@@ -150,7 +152,7 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
         table["angle"] = resp.angle
         table["status"] = "replayed"
         design = table.drop(columns=["angle", "status"])
-        dropped_extra = [f"{d}: empty angle" for d in resp.dropped]
+        dropped_extra = list(resp.dropped)
     else:
         if evaluator is None:
             raise AnalysisError("ccd needs either --responses or a simulator")
@@ -206,7 +208,12 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     if rsm.adeq_precision < 4:
         warnings_.append(f"adequate precision {rsm.adeq_precision:.2f} is below 4 (Design-Expert's "
                          "threshold): the signal does not stand out of the noise")
-    if rsm.pred_r2 < 0:
+    if rsm.leverage_one:
+        runs = ", ".join(str(good["run"].iloc[i]) for i in rsm.leverage_one)
+        warnings_.append(f"predicted R2 and PRESS are undefined: run(s) {runs} have leverage 1 (each alone "
+                         "pins a model term, so leaving it out predicts nothing), usually because runs "
+                         "beside them were dropped; add replicates, or rerun the dropped points")
+    elif rsm.pred_r2 < 0:
         warnings_.append(f"predicted R2 is negative ({rsm.pred_r2:.3f}): the model predicts new runs worse "
                          "than their mean; add replicates, use a higher fidelity, or `campaign --method bo`")
     if not optimum.inside_design_region:

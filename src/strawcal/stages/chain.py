@@ -58,7 +58,7 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
     try:
         ccd = run_ccd(config, d / "ccd", steepest_dir=d / "steepest", evaluator=evaluator,
                       replicates=replicates)
-        log(f"  R2 {ccd.r2:.3f}, pred R2 {ccd.pred_r2:.3f}")
+        log(f"  R2 {ccd.r2:.3f}, pred R2 {ccd.pred_r2_text(3)}")
     except AnalysisError as exc:
         log(f"  CCD analysis failed: {exc}")
     if ccd:

@@ -38,7 +38,8 @@ def failed_dir(out_dir: Path) -> Path:
 
 def write_contact_sheet(out_dir: Path, rows: list[dict[str, Any]], title: str) -> Path | None:
     """``contact_sheet.png``: every final pile of a stage with its angle (``strawcal.media``);
-    ``rows`` are results-table rows (``run_dir``, ``angle``, ``status`` and a label column)."""
+    ``rows`` are results-table rows (``run_dir``, ``angle``, ``status``, ``partly_standing`` and
+    a label column)."""
     from ..media import CONTACT_SHEET, contact_sheet
 
     def label(i: int, row: dict[str, Any]) -> str:
@@ -48,7 +49,8 @@ def write_contact_sheet(out_dir: Path, rows: list[dict[str, Any]], title: str) -
                 return f"{text} {int(row[key])}{tail}"
         return f"#{i + 1}"
     entries = [{"label": label(i, r), "run_dir": r.get("run_dir") or "", "angle": r.get("angle"),
-                "status": r.get("status", "")} for i, r in enumerate(rows)]
+                "status": r.get("status", ""), "partly_standing": bool(r.get("partly_standing"))}
+               for i, r in enumerate(rows)]
     return contact_sheet(entries, Path(out_dir) / CONTACT_SHEET, title)
 
 
@@ -61,9 +63,11 @@ def history_row(r: dict[str, Any]) -> dict[str, Any]:
             "partly_standing": partly_standing(r)}
 
 
-def heap_mask(history: pd.DataFrame) -> pd.Series:
-    """The rows of a search's history that collapsed into a heap: an angle, not a lump."""
-    return history["angle"].notna() & ~history["partly_standing"].astype(bool)
+def heap_mask(table: pd.DataFrame) -> pd.Series:
+    """The rows of a search's history or a design's results that collapsed into a heap: an
+    angle, not a lump (a table without a ``partly_standing`` column, a replay, has none)."""
+    lump = table["partly_standing"].astype(bool) if "partly_standing" in table else False
+    return table["angle"].notna() & ~lump
 
 
 def write_csv(path: Path, df: pd.DataFrame) -> None:

@@ -17,7 +17,7 @@ from ..errors import AnalysisError, ConfigError
 from ..responses import read_responses
 from ..space import ParameterSpace
 from .artifacts import PBSummary, RunStatus
-from .common import atomic_stage, pareto_chart, write_contact_sheet, write_csv
+from .common import atomic_stage, heap_mask, pareto_chart, write_contact_sheet, write_csv
 from .replicates import ReplicationPlan, parse_replicates, plan_replicates
 from .tables import design_frame, replay_table, simulate_design, usable
 
@@ -31,7 +31,8 @@ def check_alpha(alpha: float) -> float:
 
 
 def _narrow_for_standing(space: ParameterSpace, table: pd.DataFrame, standing: pd.Series):
-    """Halve the range of the factor whose level best separates standing from collapsed runs.
+    """Halve the range of the factor whose level best separates standing (wholly or partly)
+    from collapsed runs.
 
     For each factor: (standing runs at +1) - (standing runs at -1); the factor with the
     largest |difference| loses the half of its range on the standing side.
@@ -96,7 +97,7 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
             coding = f"coded levels in {Path(responses).name} (natural units from the config's ranges)"
         table = replay_table(space, resp.natural, resp.coded, resp.angle,
                              {"block": resp.extra["block"].to_numpy()} if "block" in resp.extra else None)
-        dropped_notes = [f"{d}: empty angle" for d in resp.dropped]
+        dropped_notes = list(resp.dropped)
         if spec != 1:
             raise ConfigError("--replicates applies to simulated designs; a replayed file holds its "
                               "replicates as rows (with a 'block' column for their blocks)")
@@ -116,8 +117,8 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
             label = "PB" if round_ == 0 else f"PB (narrowed {round_})"
             table = simulate_design(config, space, design, space.to_natural(design_coded), evaluator, label,
                                     plan.replicates)
-            n_ok = int(table["angle"].notna().sum())
-            standing = table["status"] == RunStatus.STANDING
+            n_ok = int(heap_mask(table).sum())
+            standing = (table["status"] == RunStatus.STANDING) | table["partly_standing"]
             if n_ok >= len(space) + 2 or not standing.any() or round_ == standing_rounds:
                 break
             space, note = _narrow_for_standing(space, table, standing)
@@ -140,7 +141,9 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
         source=str(responses) if responses else "simulated", coding=coding,
         factors={f.code: {"name": f.name, "low": f.low, "high": f.high} for f in space.factors},
         n_runs=int(len(table)), n_used=int(len(good)),
-        n_standing=int((table["status"] == RunStatus.STANDING).sum()), alpha=alpha,
+        n_standing=int((table["status"] == RunStatus.STANDING).sum()),
+        n_partly_standing=int(table["partly_standing"].sum()) if "partly_standing" in table else 0,
+        alpha=alpha,
         effects=res.effects.to_dict(), coefficients_coded=res.coefficients.to_dict(),
         p_values={c: float(pvals[c]) for c in space.codes}, ranking=res.ranking,
         significant=res.significant, r2=res.r2, adj_r2=res.adj_r2,

@@ -17,6 +17,7 @@ from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError, ConfigError
 from ..space import ParameterSpace
+from ..verdict import heap_angles
 
 POWER = 0.8
 PILOT_SEED_OFFSET = 900  # pilot seeds: campaign.seed + 900 + i, apart from the design's blocks
@@ -114,9 +115,9 @@ def plan_replicates(spec: int | str, config: Config, space: ParameterSpace, mode
     point = dict(zip(space.codes, map(float, centre), strict=True))
     seeds = [config.campaign.seed + PILOT_SEED_OFFSET + i for i in range(k)]
     res = evaluator.evaluate([point] * k, seeds, f"{label} pilot")
-    angles = [r["angle_deg"] for r in res if r["status"] == "ok" and r.get("angle_deg") is not None]
+    angles = heap_angles(res)
     if len(angles) < 2:
-        raise AnalysisError(f"the {label} pilot gave {len(angles)} angle(s) from {k} centre runs; the "
+        raise AnalysisError(f"the {label} pilot gave {len(angles)} heap angle(s) from {k} centre runs; the "
                             "noise cannot be estimated (see the runs' reasons), give --replicates N")
     sigma = float(np.std(angles, ddof=1))
     most = config.campaign.max_replicates

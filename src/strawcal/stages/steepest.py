@@ -13,7 +13,7 @@ from ..design.doe import steepest_ascent_path
 from ..errors import AnalysisError
 from ..responses import read_responses
 from .artifacts import PBSummary, SteepestSummary
-from .common import atomic_stage, line_plot, write_contact_sheet, write_csv
+from .common import atomic_stage, heap_mask, line_plot, write_contact_sheet, write_csv
 from .pb import screened_space
 from .replicates import parse_replicates
 from .tables import design_frame, replay_table, simulate_design
@@ -71,7 +71,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
         table = replay_table(space, resp.natural, resp.coded, resp.angle)
         table.insert(0, "step", np.arange(1, len(table) + 1))
         path_nat = resp.natural.to_numpy(float)
-        dropped_rows = [f"{d}: empty angle" for d in resp.dropped]
+        dropped_rows = list(resp.dropped)
         if len(path_nat) < 2:
             raise AnalysisError(f"{responses} holds {len(path_nat)} step(s) with an angle; a path needs "
                                 "at least 2")
@@ -91,9 +91,10 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
     table["relative_error_percent"] = (table["angle"] - target).abs() / target * 100
     write_csv(out_dir / "results.csv", table)
     write_contact_sheet(out_dir, table.to_dict("records"), "Steepest ascent: the final piles")
-    good = table["angle"].notna()
+    good = heap_mask(table)
     if not good.any():
-        raise AnalysisError("every steepest-ascent run failed; see results.csv for the reasons")
+        raise AnalysisError("no steepest-ascent run gave a heap (each failed, stood or partly stood); "
+                            "see results.csv for the reasons")
     # each step's mean over its replicates (one run per step without replicates)
     per = table[good].groupby("step")["angle"].agg(["mean", "std", "count"]).reindex(
         range(1, len(path_nat) + 1))
@@ -117,8 +118,9 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
                       "n": int(0 if np.isnan(st["count"]) else st["count"]),
                       "relative_error_percent": None if np.isnan(st["relative_error_percent"])
                       else float(st["relative_error_percent"]),
-                      "status": "ok" if st["count"] == len(runs) else
-                      ", ".join(sorted(set(runs["status"].astype(str))))})
+                      "status": "ok" if st["count"] == len(runs) else ", ".join(sorted(set(
+                          runs["status"].astype(str).where(heap_mask(runs) | runs["angle"].isna(),
+                                                           "partly standing"))))})
     summary = SteepestSummary(
         source=str(responses) if responses else "simulated", target_angle_deg=target,
         factors=space.codes, mode=mode, factor_choice=choice, best_step=best + 1,
@@ -128,7 +130,9 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
         ccd_region={c: {"center": float(center[j]), "half_range": float(half[j])}
                     for j, c in enumerate(space.codes)},
         steps=steps,
-        dropped=dropped_rows + [f"step {int(r['step'])}: {r['status']}" for _, r in table[~good].iterrows()],
+        dropped=dropped_rows + [f"step {int(r['step'])}: " + (
+            f"partly standing ({r['angle']:.2f} deg; not in the step's angle)" if r["angle"] == r["angle"]
+            else str(r["status"])) for _, r in table[~good].iterrows()],
         replicates=int(n_rep))
     summary.write(out_dir)
     return summary

@@ -13,7 +13,9 @@ from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError, InputError
 from ..space import ParameterSpace
+from ..verdict import partly_standing
 from .artifacts import RunStatus
+from .common import heap_mask
 
 
 def simulate_design(config: Config, space: ParameterSpace, design: pd.DataFrame, natural: np.ndarray,
@@ -63,12 +65,14 @@ def replay_table(space: ParameterSpace, natural: pd.DataFrame, coded: pd.DataFra
 
 
 def results_table(design: pd.DataFrame, results: list[dict]) -> pd.DataFrame:
-    """Design rows joined with run outcomes; ``angle`` is NaN unless the run is ok."""
+    """Design rows joined with run outcomes; ``angle`` is NaN unless the run is ok, and
+    ``partly_standing`` flags a lump whose angle is kept but not fitted (``usable``)."""
     rows = []
     for (_, d), r in zip(design.iterrows(), results, strict=True):
         ok = r["status"] == RunStatus.OK and r.get("angle_deg") is not None
         rows.append({**d.to_dict(), "angle": r["angle_deg"] if ok else math.nan,
                      "angle_sd": r.get("angle_sd_deg") if ok else math.nan,
+                     "partly_standing": partly_standing(r),
                      "status": r["status"], "reason": r.get("reason", ""),
                      "run_id": r.get("run_id", ""), "seed": r.get("seed"),
                      "run_dir": r.get("run_dir", "")})
@@ -76,21 +80,26 @@ def results_table(design: pd.DataFrame, results: list[dict]) -> pd.DataFrame:
 
 
 def usable(table: pd.DataFrame, need: int, what: str) -> tuple[pd.DataFrame, list[str]]:
-    """Rows with an angle, and the description of dropped rows; error if too few remain."""
-    bad = table[table["angle"].isna()]
-    dropped = [f"run {int(r['run'])}: {r['status']} ({str(r.get('reason', ''))[:160]})"
+    """The rows an analysis fits: heaps, with an angle and not partly standing
+    (``strawcal.verdict.partly_standing``: a lump's angle averages a wall and a slope), and the
+    description of the others; an error if too few remain."""
+    heap = heap_mask(table)
+    bad = table[~heap]
+    dropped = [f"run {int(r['run'])}: partly standing ({r['angle']:.2f} deg averages a wall and a "
+               "slope; not in the fit)" if r["angle"] == r["angle"] else
+               f"run {int(r['run'])}: {r['status']} ({str(r.get('reason', ''))[:160]})"
                for _, r in bad.iterrows()]
-    good = table[table["angle"].notna()].reset_index(drop=True)
+    good = table[heap].reset_index(drop=True)
     replayed = bool((table["status"] == RunStatus.REPLAYED).any()) or len(bad) == 0
     if len(good) < need and replayed and len(bad) == 0:
         raise AnalysisError(f"the {what} analysis needs at least {need} runs with an angle, but the "
                             f"data hold {len(table)}; add rows (one per run)")
     if len(good) == 0:
         dirs = ", ".join(str(d) for d in bad.get("run_dir", [])[:3] if str(d) not in ("", "nan"))
-        raise AnalysisError(f"every run of the {what} failed" + (f"; see the logs in {dirs}" if dirs else
-                            "; no row has an angle"))
+        raise AnalysisError(f"no run of the {what} gave a heap (each failed, stood or partly stood)"
+                            + (f"; see the logs in {dirs}" if dirs else "; no row has an angle"))
     if len(good) < need:
-        raise AnalysisError(f"only {len(good)} of {len(table)} {what} runs gave an angle; the "
+        raise AnalysisError(f"only {len(good)} of {len(table)} {what} runs gave a heap angle; the "
                             f"analysis needs at least {need}. Dropped: {'; '.join(dropped)}")
     return good, dropped
 

@@ -12,7 +12,7 @@ from ..analysis.optimize import parameter_intervals
 from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError
-from ..verdict import heap_angles, seeds_for_equivalence, verdict_of_runs
+from ..verdict import heap_angles, partly_standing, seeds_for_equivalence, verdict_of_runs
 from .artifacts import Optimum, RunStatus, VerifyRun, VerifySummary, read_optimum
 from .common import atomic_stage, write_contact_sheet
 
@@ -63,7 +63,8 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path | None, evaluator
         if v.sd_angle_deg else None,
         parameter_intervals=intervals)
     write_contact_sheet(out_dir, [{"seed": r["seed"], "run_dir": r.get("run_dir", ""), "angle": r.get("angle_deg"),
-                                   "status": r["status"]} for r in results], "Verification: the final piles")
+                                   "status": r["status"], "partly_standing": partly_standing(r)}
+                                  for r in results], "Verification: the final piles")
     summary.write(out_dir)
     return summary
 
