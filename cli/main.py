@@ -479,7 +479,10 @@ def pso_bp_cmd(opts):
     s = run_pso_bp(cfg, out, responses=Path(responses) if responses else None, coded=opts["coded"],
                    ccd_dir=folder / "ccd", factors=parse_factors(opts["factors"]), target=opts["target"],
                    seed=opts["seed"], settings=BPSettings(hidden=sizes, trainer=opts["trainer"]))
-    click.echo("PSO-BP  " + "  ".join(f"{k}: R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in s.metrics.items()))
+    if s.network_note:
+        log("note: " + s.network_note)
+    else:
+        click.echo("PSO-BP  " + "  ".join(f"{k}: R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in s.metrics.items()))
     click.echo("cross-validation (LOO RMSE / Q2, k-fold RMSE, mean loss +- SE):")
     for k, v in s.cross_validation.items():
         click.echo(f"  {k:7s} {v['loo_rmse']:.4f} / {v['loo_q2']:.4f}, {v['kfold_rmse']:.4f}, "
@@ -487,11 +490,13 @@ def pso_bp_cmd(opts):
     click.echo(f"rule: {s.recommendation_rule}")
     o = s.optimum
     click.echo(f"optimum ({o.model}): " + ", ".join(f"{k}={v:.4g}" for k, v in o.parameters.items())
-               + f" -> {o.predicted_angle_deg:.3f} deg; PSO-BP's own: "
-               + ", ".join(f"{k}={v:.4g}" for k, v in s.optimum_pso_bp.parameters.items()))
+               + f" -> {o.predicted_angle_deg:.3f} deg" + (
+                   "; PSO-BP's own: " + ", ".join(f"{k}={v:.4g}" for k, v in s.optimum_pso_bp.parameters.items())
+                   if s.optimum_pso_bp else ""))
     if o.message:
         log("warning: " + o.message)
-    click.echo(f"{s.wall_time_s:.1f} s. Outputs in {out}/ (network: {out / s.model_file})")
+    click.echo(f"{s.wall_time_s:.1f} s. Outputs in {out}/"
+               + (f" (network: {out / s.model_file})" if s.model_file else ""))
 
 
 @main.command()

@@ -127,3 +127,23 @@ def test_cli_pso_bp_and_predict(paper, tmp_path):
     r = CliRunner().invoke(main, ["pso-bp", "--responses", str(paper / "table10_ccd.csv"),
                                   "--factors", "C,E,G", "--target", "80", "--out", str(tmp_path / "x")])
     assert r.exit_code == 5 and "nearest reachable angle" in r.output
+
+
+def test_a_ccd_that_lost_runs_compares_the_quadratic_and_the_gp_without_the_network(config, paper, tmp_path):
+    """A campaign's CCD with 8 of its 23 runs partly standing leaves 15 heaps, too few for
+    PSO-BP's train/validation/test split: the stage says so and recommends between the two
+    models it can fit, instead of failing the chain."""
+    from strawcal.stages.artifacts import SurrogateSummary
+
+    d = pd.read_csv(paper / "table10_ccd.csv").rename(columns={"Cc": "C_coded", "Ec": "E_coded",
+                                                               "Gc": "G_coded"})
+    d["partly_standing"] = d.index.isin(d.index[d["point_type"] == "factorial"])
+    (tmp_path / "ccd").mkdir()
+    d.to_csv(tmp_path / "ccd" / "results.csv", index=False)
+    s = run_pso_bp(config, tmp_path / "p", ccd_dir=tmp_path / "ccd")
+    assert s.n_runs == 15 and len(s.dropped) == 8 and "PSO-BP not trained" in s.network_note
+    assert set(s.cross_validation) == {"rsm", "gp"} and s.recommended_model in ("rsm", "gp")
+    assert s.optimum_pso_bp is None and s.model_file is None and not (tmp_path / "p" / "model.pt").exists()
+    assert SurrogateSummary.read(tmp_path / "p") == s
+    with pytest.raises(AnalysisError, match="15 runs are too few"):  # a file given for the network
+        run_pso_bp(config, tmp_path / "q", responses=tmp_path / "ccd" / "results.csv")

@@ -246,8 +246,11 @@ def _surrogates(sec: Section, s: SurrogateSummary, sdir: Path) -> None:
     sec.p(f"Cross-validated on the CCD runs; recommendation: {s.recommendation_rule}.")
     sec.table([{"model": k, **v} for k, v in s.cross_validation.items()],
               ["model", "loo_rmse", "loo_q2", "kfold_rmse", "kfold_q2", "loss", "loss_se"])
-    sec.p("PSO-BP fit: " + ", ".join(f"{k} R {v['r']:.4f} MSE {v['mse']:.4f}" for k, v in s.metrics.items())
-          + ".")
+    if s.network_note:
+        sec.warning(s.network_note + ".")
+    else:
+        sec.p("PSO-BP fit: " + ", ".join(f"{k} R {v['r']:.4f} MSE {v['mse']:.4f}"
+                                         for k, v in s.metrics.items()) + ".")
     o = s.optimum
     sec.key(f"Recommended model {s.recommended_model}; its optimum (inverse PSO, "
             f"{o.details['restarts']} restarts), predicted {o.predicted_angle_deg:.2f} deg:")

@@ -241,23 +241,25 @@ class SurrogateSummary(StageSummary):
     factor_names: list[str]
     n_runs: int
     normalisation: dict[str, list[float]]
-    split: dict[str, list[int]]
+    split: dict[str, list[int]]           # empty, like the next three, without a network
     settings: dict[str, Any]
-    best_epoch: int
+    best_epoch: int | None
     metrics: dict[str, dict[str, float]]
     cross_validation: dict[str, dict[str, float]]
     recommended_model: str
     recommendation_rule: str
     optimum: Optimum
-    optimum_pso_bp: Optimum
-    model_file: str                       # relative to the stage folder
+    optimum_pso_bp: Optimum | None        # None when too few runs to train the network
+    model_file: str | None                # relative to the stage folder
     wall_time_s: float
     dropped: list[str] = field(default_factory=list)
+    network_note: str = ""                # why the network was not trained ("" when it was)
 
     @classmethod
     def _decode(cls, values):
+        bp = values["optimum_pso_bp"]
         return {**values, "optimum": Optimum.from_json(values["optimum"]),
-                "optimum_pso_bp": Optimum.from_json(values["optimum_pso_bp"])}
+                "optimum_pso_bp": Optimum.from_json(bp) if bp is not None else None}
 
 
 @dataclass(frozen=True)

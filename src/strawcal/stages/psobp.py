@@ -107,9 +107,10 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
     x, y, kinds, codes, dropped, source = load_ccd_data(config, responses=responses, coded=coded,
                                                         ccd_dir=ccd_dir, factors=factors)
     n_val = n_test = 3
-    if len(y) < n_val + n_test + 10:
+    need = n_val + n_test + 10
+    if len(y) < need and responses is not None:  # a file given for the network: too short
         raise AnalysisError(f"{len(y)} runs are too few for a {len(y) - 6}/{n_val}/{n_test} split: "
-                            f"PSO-BP needs at least {n_val + n_test + 10} (the paper uses 23)")
+                            f"PSO-BP needs at least {need} (the paper uses 23)")
     if np.ptp(y) == 0:
         raise AnalysisError(f"the response is constant ({y[0]:g} deg): nothing can be learnt")
     if not y.min() <= target <= y.max():
@@ -119,25 +120,33 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
                             f"{nearest:.2f} deg. Extend the design towards the target first.")
     names = [config.space.factor(c).name for c in codes]
     lower, upper = x.min(axis=0), x.max(axis=0)
-    split = stratified_split(kinds, n_val, n_test, seed)
-    model = train_pso_bp(x, y, names, split, settings, seed, (lower, upper))
-    pred = model.predict(x)
-    allidx = np.arange(len(y))
-    metrics = {k: _metrics(pred, y, split[k]) for k in ("train", "validation", "test")}
-    metrics["all"] = _metrics(pred, y, allidx)
-
-    fitters = {"rsm": lambda a, b: fit_quadratic(a, b),
-               "pso_bp": bp_fitter(names, settings, seed, (lower, upper)),
-               "gp": lambda a, b: gp_predictor(a, b, seed)}
+    fitters = {"rsm": lambda a, b: fit_quadratic(a, b)}
+    full = {"rsm": fit_quadratic(x, y)}
+    model = split = metrics = None
+    network_note = ""
+    if len(y) >= need:
+        split = stratified_split(kinds, n_val, n_test, seed)
+        model = train_pso_bp(x, y, names, split, settings, seed, (lower, upper))
+        pred = model.predict(x)
+        metrics = {k: _metrics(pred, y, split[k]) for k in ("train", "validation", "test")}
+        metrics["all"] = _metrics(pred, y, np.arange(len(y)))
+        fitters["pso_bp"] = bp_fitter(names, settings, seed, (lower, upper))
+        full["pso_bp"] = model.predict
+    else:  # a campaign's CCD that lost runs (failed, standing, lumps): compare what can be fitted
+        network_note = (f"PSO-BP not trained: the CCD gave {len(y)} heaps, too few for its train/"
+                        f"validation/test split (at least {need}; the paper uses 23); the quadratic "
+                        "and the GP are compared")
+    fitters["gp"] = lambda a, b: gp_predictor(a, b, seed)
+    full["gp"] = gp_predictor(x, y, seed)
     cv = {name: cross_validate(f, x, y, kfold, seed) for name, f in fitters.items()}
     recommended, losses = recommend(cv, y)
-    full = {"rsm": fit_quadratic(x, y), "pso_bp": model.predict, "gp": gp_predictor(x, y, seed)}
 
     # the design the data come from (its alpha, from the data): where the fits are supported
     from .ccd import design_of, infer_region, region_space
     data_space = region_space(config, infer_region(pd.DataFrame(x, columns=codes)))
     design = design_of(data_space.to_coded(x))
-    inv_bp = invert(model.predict, lower, upper, target, seed=seed, to_coded=data_space.to_coded)
+    inv_bp = (invert(model.predict, lower, upper, target, seed=seed, to_coded=data_space.to_coded)
+              if model else None)
     inv_rec = inv_bp if recommended == "pso_bp" else invert(full[recommended], lower, upper, target,
                                                              seed=seed, to_coded=data_space.to_coded)
 
@@ -170,14 +179,15 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
                                     "sd": float(sols[:, j].std(ddof=1))} for j, n in enumerate(names)},
                      "restart_predictions_deg": [float(v) for v in inv["solution_predictions"]]})
 
-    model.save(out_dir / "model.pt")
     data = pd.DataFrame(x, columns=codes)
     data["angle"] = y
     data["point_type"] = kinds
-    data["set"] = ["train"] * len(y)
-    for k in ("validation", "test"):
-        data.loc[split[k], "set"] = k
-    data["pso_bp"] = pred
+    if model:
+        model.save(out_dir / "model.pt")
+        data["set"] = ["train"] * len(y)
+        for k in ("validation", "test"):
+            data.loc[split[k], "set"] = k
+        data["pso_bp"] = model.predict(x)
     for m in cv:
         data[f"loo_{m}"] = cv[m].loo_predictions
     write_csv(out_dir / "results.csv", data)
@@ -186,19 +196,30 @@ def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, 
         source=str(source), target_angle_deg=target, seed=seed, factors=codes, factor_names=names,
         n_runs=int(len(y)),
         normalisation={n: [float(lo), float(hi)] for n, lo, hi in zip(names, lower, upper, strict=True)},
-        split={k: [int(i) + 1 for i in v] for k, v in split.items()},
-        settings=settings_json(settings), best_epoch=model.best_epoch, metrics=metrics,
+        split={k: [int(i) + 1 for i in v] for k, v in (split or {}).items()},
+        settings=settings_json(settings), best_epoch=model.best_epoch if model else None,
+        metrics=metrics or {},
         cross_validation={m: {"loo_rmse": s.loo_rmse, "loo_q2": s.loo_q2, "kfold_rmse": s.kfold_rmse,
                               "kfold_q2": s.kfold_q2, "k": kfold, "loss": losses[m]["loss"],
                               "loss_se": losses[m]["se"]} for m, s in cv.items()},
         recommended_model=recommended, recommendation_rule=RECOMMENDATION_RULE,
-        optimum=optimum(inv_rec, recommended), optimum_pso_bp=optimum(inv_bp, "pso_bp"),
-        model_file="model.pt", wall_time_s=time.perf_counter() - started, dropped=dropped)
+        optimum=optimum(inv_rec, recommended),
+        optimum_pso_bp=optimum(inv_bp, "pso_bp") if model else None,
+        model_file="model.pt" if model else None, wall_time_s=time.perf_counter() - started,
+        dropped=dropped, network_note=network_note)
     summary.write(out_dir)
     return summary
 
 
 def _figures(model, data: pd.DataFrame, cv, inv, out: Path) -> None:
+    if model is not None:
+        _network_figures(model, data, inv, out)
+    predicted_vs_actual(data["angle"].to_numpy(), {f"{m} (LOO RMSE {s.loo_rmse:.3f})": s.loo_predictions
+                                                   for m, s in cv.items()},
+                        out / "predicted_vs_actual.png", "Leave-one-out predictions")
+
+
+def _network_figures(model, data: pd.DataFrame, inv, out: Path) -> None:
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for k, v in model.epoch_mse.items():
         ax.semilogy(np.arange(len(v)), np.maximum(v, 1e-12), label=k)
@@ -229,7 +250,3 @@ def _figures(model, data: pd.DataFrame, cv, inv, out: Path) -> None:
     ax[1].set_title("PSO over inputs: (prediction - target)^2")
     ax[1].set_xlabel("iteration")
     savefig(fig, out / "pso_fitness.png")
-
-    predicted_vs_actual(data["angle"].to_numpy(), {f"{m} (LOO RMSE {s.loo_rmse:.3f})": s.loo_predictions
-                                                   for m, s in cv.items()},
-                        out / "predicted_vs_actual.png", "Leave-one-out predictions")
