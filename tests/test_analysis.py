@@ -218,3 +218,19 @@ def test_a_run_with_leverage_one_leaves_the_predicted_r2_undefined(config, tmp_p
     r = CliRunner().invoke(main, ["ccd", "--responses", str(f), "--coded", "--factors", "C,G",
                                   "--out", str(tmp_path / "cli")])
     assert r.exit_code == 0 and "pred R2 undefined" in r.output, r.output
+
+
+def test_steepest_follows_at_most_the_largest_significant_effects(config, paper, tmp_path):
+    """Table 7 at p < 0.9 makes six factors significant: the path and its CCD follow the three
+    largest (campaign.max_surface_factors), and the choice says which stay at their defaults."""
+    import dataclasses
+
+    from strawcal.stages.steepest import choose_factors
+
+    pb = run_pb(config, tmp_path, responses=paper / "table6_pb.csv", coded=True, alpha=0.9)
+    assert len(pb.significant) >= 4
+    chosen, why = choose_factors(pb, None, config.campaign.max_surface_factors)
+    assert chosen == pb.ranking[:3] == ["C", "G", "E"]
+    assert f"{len(pb.significant)} factors were significant" in why and "stay at their defaults" in why
+    assert choose_factors(dataclasses.replace(pb, significant=["C", "G"]), None)[0] == ["C", "G"]
+    assert choose_factors(pb, None, 6)[0] == [c for c in pb.ranking if c in pb.significant][:6]

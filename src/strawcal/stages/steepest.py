@@ -21,9 +21,10 @@ from .tables import design_frame, replay_table, simulate_design
 MIN_SURFACE_FACTORS = 2  # a CCD needs at least two factors (strawcal.design.doe.central_composite)
 
 
-def choose_factors(pb: PBSummary, factors: list[str] | None) -> tuple[list[str], str]:
+def choose_factors(pb: PBSummary, factors: list[str] | None, most: int = 3) -> tuple[list[str], str]:
     """The factors to follow and why: ``factors`` if given, else PB's significant ones (the
-    largest effects when fewer than a response surface needs)."""
+    largest effects when fewer than a response surface needs, the ``most`` largest when more
+    are significant)."""
     if factors:
         return factors, "named with --factors"
     if not pb.significant:
@@ -36,6 +37,13 @@ def choose_factors(pb: PBSummary, factors: list[str] | None) -> tuple[list[str],
         return chosen, (f"only {', '.join(pb.significant)} was significant at p < {pb.alpha}; a "
                         f"response surface needs {MIN_SURFACE_FACTORS} factors, so the next largest "
                         f"effect joins it: {', '.join(chosen)}")
+    if len(pb.significant) > most:
+        chosen = [c for c in pb.ranking if c in pb.significant][:most]
+        rest = [c for c in pb.significant if c not in chosen]
+        return chosen, (f"{len(pb.significant)} factors were significant at p < {pb.alpha}; the {most} "
+                        f"largest effects {', '.join(chosen)} are followed (campaign.max_surface_factors; "
+                        f"a CCD in {len(pb.significant)} factors takes {2 ** len(pb.significant)} "
+                        f"factorial runs), {', '.join(rest)} stay at their defaults")
     return list(pb.significant), f"the PB stage's significant factors at p < {pb.alpha}"
 
 
@@ -56,7 +64,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
     if pb_dir is not None and PBSummary.exists(pb_dir):
         pb = PBSummary.read(pb_dir)
         effects = {k: float(v) for k, v in pb.effects.items()}
-        factors, choice = choose_factors(pb, factors)
+        factors, choice = choose_factors(pb, factors, config.campaign.max_surface_factors)
         full_space = screened_space(config, pb)
     if not factors:
         raise AnalysisError("no factors to follow: run `strawcal run-pb` first (its significant "
