@@ -182,8 +182,9 @@ def _params_table(sec: Section, params: dict[str, float]) -> None:
 
 def _pb(sec: Section, s: PBSummary, sdir: Path) -> None:
     for n in s.narrowed:
+        lo, hi = ("[" + ", ".join(f"{v:.6g}" for v in n[k]) + "]" for k in ("from", "to"))
         sec.p(f"Standing columns: {n['reason']}; the range of {n['factor']} ({n['name']}) was narrowed "
-              f"from {n['from']} to {n['to']} and the screening redone (earlier rounds in "
+              f"from {lo} to {hi} and the screening redone (earlier rounds in "
               "pb/results_round*.csv).")
     sec.key(f"Significant at p < {s.alpha:g}: {', '.join(s.significant) or 'none'}; ranking "
             f"{' > '.join(s.ranking)}.")

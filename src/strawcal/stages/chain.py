@@ -46,7 +46,8 @@ def run_campaign(config: Config, campaign_dir: Path, evaluator: Evaluator,
         log(f"  {pb.replication['replicates']} replicates ({pb.replication['mode']}), "
             f"{pb.replication['simulations']} simulations")
     for n in pb.narrowed:
-        log(f"  {n['reason']}: {n['factor']} narrowed from {n['from']} to {n['to']} and screened again")
+        log(f"  {n['reason']}: {n['factor']} narrowed from {n['from'][0]:.6g}-{n['from'][1]:.6g} to "
+            f"{n['to'][0]:.6g}-{n['to'][1]:.6g} and screened again")
     log(f"  significant: {', '.join(pb.significant) or 'none'}")
     log("stage 2/6: steepest ascent")
     st = run_steepest(config, d / "steepest", pb_dir=d / "pb", evaluator=evaluator,

@@ -44,13 +44,14 @@ def _narrow_for_standing(space: ParameterSpace, table: pd.DataFrame, standing: p
         if abs(d) > abs(score):
             best, score = f, d
     if best is None:
-        raise AnalysisError(f"{int(standing.sum())} of {len(table)} screening runs stood (the column did "
-                            "not collapse) at high and low levels alike: the material is too cohesive "
-                            "for this fidelity; lower the surface-energy range or use a larger fidelity")
+        raise AnalysisError(f"{int(standing.sum())} of {len(table)} screening runs stood wholly or partly "
+                            "(the column did not collapse into a heap) at high and low levels alike: the "
+                            "material is too cohesive for this fidelity; lower the surface-energy range or "
+                            "use a larger fidelity")
     lo, hi = (best.low, best.center) if score > 0 else (best.center, best.high)
     note = {"factor": best.code, "name": best.name, "from": [best.low, best.high], "to": [lo, hi],
             "standing_runs": int(standing.sum()), "association": score,
-            "reason": f"{int(standing.sum())} runs stood; {score:+d} more of them at the "
+            "reason": f"{int(standing.sum())} runs stood wholly or partly; {score:+d} more of them at the "
                       f"{'high' if score > 0 else 'low'} level of {best.code}"}
     return space.with_range(best.code, lo, hi), note
 
