@@ -646,7 +646,8 @@ def calibrate(opts):
         click.echo(Verdict.from_json(v["equivalence"]).sentence())
     state = "verified" if s.success else "NOT verified within tolerance"
     click.echo(f"{state} after {s.simulations_used} simulations: "
-               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v['n']}, "
+               + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v.get('n_ok', v['n'])}"
+                  + (f" heaps of {v['n']} runs" if v.get("n_ok", v["n"]) != v["n"] else "") + ", "
                   f"{v['relative_error_percent']:.2f} % from the target) at "
                   + ", ".join(f"{k}={x:.4g}" for k, x in v["parameters"].items()) if v else "no verification run")
                + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg" if v and v.get("ci95_deg") else "")
