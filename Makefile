@@ -1,7 +1,7 @@
 # strawcal batch campaigns. Each stage target depends on the previous stage's output
 # files, so `make -k campaign` resumes where it stopped (finished runs are reused).
-#   make run                       # the main job: the quick classic chain of the default config
-#   make classic                   # the same: PB -> steepest -> CCD -> surrogates -> verify
+#   make run                       # the main job: BO at quick on the default config (70 runs)
+#   make classic                   # the paper's chain: PB -> steepest -> CCD -> surrogates -> verify
 #   make campaign CONFIG=my.toml CAMPAIGN=mine FIDELITY=quick JOBS=2
 #   make bo CAMPAIGN=mine BO_ARGS="--budget 70 --max-verify 30"   # Bayesian optimisation
 #   make standard                  # multi-fidelity calibration quick -> standard (hours)
@@ -24,9 +24,11 @@ test:
 	$(PYTHON) -m ruff check .
 	$(PYTHON) -m pytest -q
 
-# the main job: of the two methods within 20 minutes at quick, the classic chain gives the
-# better verdict (README: consistent, if with a wide interval; BO with 70 runs: rejected)
-run: campaign
+# the main job: of the two methods within 20 minutes at quick, BO gives the better verdict
+# (README, 2026-12-19: BO with 70 runs consistent, 95 % CI 40.10-46.27 deg, n = 19 heaps,
+# 17.1 min; the classic chain rejected, 9.9 min). Both leave partly standing lumps out.
+run: BO_ARGS := --budget 70 --max-verify 30
+run: bo
 
 classic: campaign
 
@@ -86,15 +88,11 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # G = 0.26 three own fills gave a 36.9 deg heap, a partly standing lump and a standing
 # column, so G steepens the standard test by making columns stand, not heaps. Nor did
 # C = 0.45 (30.3 deg, n = 2) or a ten times slower lift (36.1 deg, n = 2); Table 5's friction
-# corner (B, C, E, F high, A, D low; G 0.06) gave 37.8 +- 4.8 deg (n = 6, 95 % CI 32.7-42.8,
-# no column standing). G searched from that corner, the density matched there (README,
-# 2026-12-18, 2 h 02 min, cost 465.5: 4 quick and 12 standard runs):
+# corner (B, C, E, F high, A, D low) came closest; G searched from there
 #   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
 #     MF_ARGS="--budget 500 --factors G"
-# its verification at G = 0.0868 came out consistent, 37.48 +- 7.48 deg (n = 9, 95 % CI 31.73-43.23) on one
-# partly standing heap; the other 8 gave 35.25 deg, CI 32.23-38.28, rejected. Ten fresh seeds
-# there under the rule that leaves such lumps out (README, 2026-12-19, verify --at G=0.08678):
-# rejected, 34.50 +- 4.08 deg over 9 heaps, 95 % CI 31.36-37.64, one lump of 63.3 deg.
+# is rejected at standard, 7-8 deg short of the target (the README's "make standard from that
+# corner" has the figures).
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard
