@@ -165,6 +165,18 @@ def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
     assert abs(noiseless(full) - 42.3) < 0.6  # the verified point really is near the target
 
 
+def test_bo_in_a_screened_campaign_takes_at_most_the_largest_significant_effects(config, paper, tmp_path):
+    """Table 6 screened at p < 0.9 makes more than three factors significant; BO in that
+    campaign searches the three largest (campaign.max_surface_factors), as steepest ascent does."""
+    from strawcal.stages.bo import run_bo_stage
+
+    pb = run_pb(config, tmp_path / "c" / "pb", responses=paper / "table6_pb.csv", coded=True, alpha=0.9)
+    assert len(pb.significant) > 3
+    ev = Evaluator(config, tmp_path / "c", backend="python:strawcal.standin:paper_response", jobs=2)
+    s = run_bo_stage(config, tmp_path / "c", ev, budget=12)
+    assert s.factors == ["C", "G", "E"] == [c for c in pb.ranking if c in pb.significant][:3]
+
+
 def test_bo_fits_heaps_only_and_a_lump_in_its_verification_caps_the_verdict(config, tmp_path):
     """Every third seed partly stands (a 54.25 deg lump with walls): the GP learns the heaps'
     0.25 deg noise, not the lumps', and a verification set with lumps is never verified."""

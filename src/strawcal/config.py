@@ -130,8 +130,9 @@ class Campaign:
     significance_level: float = field(default=0.1, metadata=_num(0, 1, lo_open=True))
     ccd_center_points: int = field(default=9, metadata=_num(1, 50, integer=True))
     steepest_steps: int = field(default=6, metadata=_num(2, 30, integer=True))
-    # steepest ascent and the CCD follow at most this many of PB's significant factors, the
-    # largest effects (the paper's 3: a CCD in k factors takes 2^k + 2k + centre runs)
+    # steepest ascent and the CCD (and BO in a campaign with a PB stage) follow at most this
+    # many of PB's significant factors, the largest effects (the paper's 3: a CCD in k factors
+    # takes 2^k + 2k + centre runs)
     max_surface_factors: int = field(default=3, metadata=_num(2, 6, integer=True))
     verification_seeds: int = field(default=3, metadata=_num(1, 50, integer=True))
     # replicated designs (--replicates N|auto): each design point runs N seeds in N blocks;

@@ -341,8 +341,9 @@ def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, ou
                  factors: list[str] | None = None, budget: int | None = None,
                  tolerance_percent: float | None = None, target: float | None = None,
                  max_verify: int | None = None, log=lambda msg: None) -> BOSummary:
-    """BO on the named factors, else on the PB stage's significant ones (with its ranges),
-    else on the config's ``bo_factors``."""
+    """BO on the named factors, else on the PB stage's significant ones (with its ranges; at
+    most ``campaign.max_surface_factors`` of them, the largest effects), else on the config's
+    ``bo_factors``."""
     from .pb import screened_space
 
     d = Path(campaign_dir)
@@ -350,7 +351,8 @@ def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, ou
     if PBSummary.exists(d / "pb"):
         pb = PBSummary.read(d / "pb")
         space = screened_space(config, pb)
-        factors = factors or pb.significant or None
+        largest = [c for c in pb.ranking if c in pb.significant][:config.campaign.max_surface_factors]
+        factors = factors or largest or None
     factors = factors or config.campaign.bo_factors.split(",")
     target = resolve_target(config.campaign.target_angle_deg, target)
     if tolerance_percent is not None and not (math.isfinite(tolerance_percent) and tolerance_percent > 0):
