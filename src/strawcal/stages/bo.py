@@ -344,15 +344,14 @@ def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, ou
     """BO on the named factors, else on the PB stage's significant ones (with its ranges; at
     most ``campaign.max_surface_factors`` of them, the largest effects), else on the config's
     ``bo_factors``."""
-    from .pb import screened_space
+    from .pb import largest_significant, screened_space
 
     d = Path(campaign_dir)
     space = config.space
     if PBSummary.exists(d / "pb"):
         pb = PBSummary.read(d / "pb")
         space = screened_space(config, pb)
-        largest = [c for c in pb.ranking if c in pb.significant][:config.campaign.max_surface_factors]
-        factors = factors or largest or None
+        factors = factors or largest_significant(pb, config.campaign.max_surface_factors) or None
     factors = factors or config.campaign.bo_factors.split(",")
     target = resolve_target(config.campaign.target_angle_deg, target)
     if tolerance_percent is not None and not (math.isfinite(tolerance_percent) and tolerance_percent > 0):

@@ -157,6 +157,12 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
     return summary
 
 
+def largest_significant(pb: PBSummary, most: int) -> list[str]:
+    """PB's significant factors, largest effect first, at most ``most`` of them
+    (``campaign.max_surface_factors`` for steepest ascent, the CCD and BO)."""
+    return [c for c in pb.ranking if c in pb.significant][:most]
+
+
 def screened_space(config: Config, pb: PBSummary) -> ParameterSpace:
     """The config's space with the (possibly narrowed, or replayed) ranges PB screened."""
     space = config.space

@@ -14,7 +14,7 @@ from ..errors import AnalysisError
 from ..responses import read_responses
 from .artifacts import PBSummary, SteepestSummary
 from .common import atomic_stage, heap_mask, line_plot, write_contact_sheet, write_csv
-from .pb import screened_space
+from .pb import largest_significant, screened_space
 from .replicates import parse_replicates
 from .tables import design_frame, replay_table, simulate_design
 
@@ -38,7 +38,7 @@ def choose_factors(pb: PBSummary, factors: list[str] | None, most: int = 3) -> t
                         f"response surface needs {MIN_SURFACE_FACTORS} factors, so the next largest "
                         f"effect joins it: {', '.join(chosen)}")
     if len(pb.significant) > most:
-        chosen = [c for c in pb.ranking if c in pb.significant][:most]
+        chosen = largest_significant(pb, most)
         rest = [c for c in pb.significant if c not in chosen]
         return chosen, (f"{len(pb.significant)} factors were significant at p < {pb.alpha}; the {most} "
                         f"largest effects {', '.join(chosen)} are followed (campaign.max_surface_factors; "
