@@ -415,7 +415,7 @@ def test_the_classic_chain_fits_heaps_only_and_names_the_lumps_it_left_out(confi
     assert len(lumps) == 3 and set(lumps["angle"]) == {58.0} and set(lumps["status"]) == {"ok"}
     assert pb.n_partly_standing == 3 and pb.n_used == 9 and not pb.narrowed
     assert sorted(pb.dropped) == sorted(f"run {r}: partly standing (58.00 deg averages a wall and a slope; "
-                                        "not in the fit)" for r in lumps["run"])
+                                        "not a heap, left out)" for r in lumps["run"])
     heaps = t[~t["partly_standing"]]
     codes = list(pb.factors)
     x = heaps[[f"{c}_coded" for c in codes]].set_axis(codes, axis=1).reset_index(drop=True)
@@ -425,7 +425,8 @@ def test_the_classic_chain_fits_heaps_only_and_names_the_lumps_it_left_out(confi
     # the surrogates (PSO-BP, the GP, the quadratic's CV) read the CCD's results.csv
     _, y, _, _, dropped, _ = load_ccd_data(config, responses=None, coded=False,
                                            ccd_dir=tmp_path / "c" / "ccd", factors=None)
-    assert len(y) == 16 and 58.0 not in y and dropped == ["line 5: partly standing (58.00 deg, not a heap)"]
+    assert len(y) == 16 and 58.0 not in y and dropped == [
+        "line 5: partly standing (58.00 deg averages a wall and a slope; not a heap, left out)"]
 
 
 def test_two_density_matches_at_once_run_the_fills_once(tmp_path, monkeypatch):

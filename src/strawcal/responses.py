@@ -17,6 +17,7 @@ import pandas as pd
 
 from .errors import InputError
 from .space import ParameterSpace
+from .verdict import lump_note
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,7 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
     nan_angle = df["angle"].isna().to_numpy()
     lump = _flags(df["partly_standing"], p) if "partly_standing" in df else np.zeros(len(df), bool)
     dropped = [f"line {i + 2}: " + ("empty angle" if nan_angle[i] else
-                                    f"partly standing ({df['angle'].iloc[i]:.2f} deg, not a heap)")
+                                    lump_note(df["angle"].iloc[i]))
                for i in np.flatnonzero(nan_angle | lump)]
     df = df[~(nan_angle | lump)].reset_index(drop=True)
     sub = space.subset(wanted)

@@ -186,6 +186,15 @@ def partly_standing(run: Mapping) -> bool:
             and wall_flanks(run.get("image"))[0] >= PARTLY_STANDING_FLANKS)
 
 
+def lump_note(angle_deg: float) -> str:
+    """How a fit, a step or a responses file names a partly standing run it leaves out.
+
+    >>> lump_note(55.317)
+    'partly standing (55.32 deg averages a wall and a slope; not a heap, left out)'
+    """
+    return f"partly standing ({angle_deg:.2f} deg averages a wall and a slope; not a heap, left out)"
+
+
 def heap_angles(runs: Sequence[Mapping]) -> list[float]:
     """The angles of the runs that collapsed into a heap: ``ok``, with an angle, not partly
     standing. The angles a verification's mean and interval are made of."""

@@ -12,6 +12,7 @@ from ..config import Config
 from ..design.doe import steepest_ascent_path
 from ..errors import AnalysisError
 from ..responses import read_responses
+from ..verdict import lump_note
 from .artifacts import PBSummary, SteepestSummary
 from .common import atomic_stage, heap_mask, line_plot, write_contact_sheet, write_csv
 from .pb import largest_significant, screened_space
@@ -139,7 +140,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
                     for j, c in enumerate(space.codes)},
         steps=steps,
         dropped=dropped_rows + [f"step {int(r['step'])}: " + (
-            f"partly standing ({r['angle']:.2f} deg; not in the step's angle)" if r["angle"] == r["angle"]
+            lump_note(r["angle"]) if r["angle"] == r["angle"]
             else str(r["status"])) for _, r in table[~good].iterrows()],
         replicates=int(n_rep))
     summary.write(out_dir)

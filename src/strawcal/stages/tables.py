@@ -13,7 +13,7 @@ from ..campaign import Evaluator
 from ..config import Config
 from ..errors import AnalysisError, InputError
 from ..space import ParameterSpace
-from ..verdict import partly_standing
+from ..verdict import lump_note, partly_standing
 from .artifacts import RunStatus
 from .common import heap_mask
 
@@ -85,8 +85,7 @@ def usable(table: pd.DataFrame, need: int, what: str) -> tuple[pd.DataFrame, lis
     description of the others; an error if too few remain."""
     heap = heap_mask(table)
     bad = table[~heap]
-    dropped = [f"run {int(r['run'])}: partly standing ({r['angle']:.2f} deg averages a wall and a "
-               "slope; not in the fit)" if r["angle"] == r["angle"] else
+    dropped = [f"run {int(r['run'])}: {lump_note(r['angle'])}" if r["angle"] == r["angle"] else
                f"run {int(r['run'])}: {r['status']} ({str(r.get('reason', ''))[:160]})"
                for _, r in bad.iterrows()]
     good = table[heap].reset_index(drop=True)
