@@ -10,8 +10,9 @@ mean and counts them, as it does standing columns. Reads
 result.json files only, so it can watch a running campaign, for
 example a verification at standard that has not ended yet. The folder is a campaign (its
 runs in ``runs/*/``) or a folder of ``strawcal simulate --out`` folders (``*/result.json``).
-A run whose deck (``in.repose`` beside its result) lifts the cylinder at another speed than
-the config's forms a point of its own, labelled with that speed.
+A run whose deck (``in.repose`` beside its result) lifts the cylinder at another speed, or
+uses another rolling-friction model or ``tangential_reduce`` setting, than the config's forms a
+point of its own, labelled with what differs (``strawcal simulate --set contact...`` probes).
 Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
@@ -47,16 +48,21 @@ def main() -> None:
         if a.fidelity and r["fidelity"] != a.fidelity:
             continue
         point = tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items()))
-        groups[(r["fidelity"], point, _lift_speed(f.parent / "in.repose"))].append(r)
+        groups[(r["fidelity"], point, _deck_facts(f.parent / "in.repose"))].append(r)
     defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
     tol = cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
     lift = cfg.apparatus.lift_speed_m_s
-    for (fid, point, speed), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
+    contact = (("rolling_friction", cfg.contact.rolling_friction_model),
+               ("tangential_reduce", "on" if cfg.contact.tangential_reduce else "off"))
+    for (fid, point, facts), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
         if len(runs) < a.min_runs:
             continue
         changed = ", ".join(f"{k}={v:g}" for k, v in point if defaults.get(k) != v) or "the defaults"
+        speed, deck_contact = facts
         if speed is not None and abs(speed - lift) > 1e-9:
             changed += f", lifted at {speed:g} m/s (not {lift:g})"
+        changed += "".join(f", {k} {v} (not {dict(contact)[k]})" for k, v in deck_contact
+                           if v != dict(contact)[k])
         angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
         walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
         status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
@@ -80,16 +86,21 @@ def main() -> None:
                       + equivalence_verdict(angles, cfg.target(), tol).sentence())
 
 
-def _lift_speed(deck: Path) -> float | None:
-    """The lift speed (m/s) in a run's deck, None where the deck is not there."""
+def _deck_facts(deck: Path) -> tuple[float | None, tuple[tuple[str, str], ...]]:
+    """From a run's deck: the lift speed (m/s) and the pair style's rolling-friction model and
+    ``tangential_reduce`` setting; None and () where the deck is not there."""
+    speed, contact = None, {}
     try:
         for line in deck.read_text().splitlines():
             words = line.split()
             if words[:1] == ["fix"] and "move/mesh" in words and "linear" in words:
-                return float(words[-1])
+                speed = float(words[-1])
+            if words[:1] == ["pair_style"]:
+                contact = {k: words[i + 1] for i, k in enumerate(words[:-1])
+                           if k in ("rolling_friction", "tangential_reduce")}
     except (OSError, ValueError):
         pass
-    return None
+    return speed, tuple(sorted(contact.items()))
 
 
 if __name__ == "__main__":

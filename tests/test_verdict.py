@@ -201,6 +201,17 @@ def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp
     assert r.returncode == 0 and "3 runs (ok 2, standing 1)" in r.stdout, r.stdout
     assert "jkr_surface_energy=0.26, lifted at 0.06 m/s (not 0.6): 1 runs (ok 1)" in r.stdout
     assert "37.64 deg (n = 1)" in r.stdout
+    # and so is a run whose deck uses another contact law than the config's
+    (tmp_path / "off").mkdir()
+    (tmp_path / "off" / "result.json").write_text(json.dumps(
+        {"fidelity": "standard", "parameters": point, "status": "ok", "angle_deg": 33.44, "seed": 1}))
+    (tmp_path / "off" / "in.repose").write_text(
+        "pair_style      gran model hertz tangential history cohesion sjkr rolling_friction cdt "
+        "tangential_reduce off\n")
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert ("jkr_surface_energy=0.26, rolling_friction cdt (not epsd2), tangential_reduce off (not on): "
+            "1 runs (ok 1)") in r.stdout, r.stdout
+    assert "3 runs (ok 2, standing 1)" in r.stdout and "33.44 deg (n = 1)" in r.stdout
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
