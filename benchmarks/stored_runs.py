@@ -52,8 +52,8 @@ def main() -> None:
     defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
     tol = cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
     lift = cfg.apparatus.lift_speed_m_s
-    contact = (("rolling_friction", cfg.contact.rolling_friction_model),
-               ("tangential_reduce", "on" if cfg.contact.tangential_reduce else "off"))
+    contact = {"rolling_friction": cfg.contact.rolling_friction_model,
+               "tangential_reduce": "on" if cfg.contact.tangential_reduce else "off"}
     for (fid, point, facts), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
         if len(runs) < a.min_runs:
             continue
@@ -61,8 +61,7 @@ def main() -> None:
         speed, deck_contact = facts
         if speed is not None and abs(speed - lift) > 1e-9:
             changed += f", lifted at {speed:g} m/s (not {lift:g})"
-        changed += "".join(f", {k} {v} (not {dict(contact)[k]})" for k, v in deck_contact
-                           if v != dict(contact)[k])
+        changed += "".join(f", {k} {v} (not {contact[k]})" for k, v in deck_contact if v != contact[k])
         angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
         walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
         status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
