@@ -26,7 +26,8 @@ test:
 
 # the main job: of the two methods within 20 minutes at quick, BO gives the better verdict
 # (README, 2026-12-19: BO with 70 runs consistent, 95 % CI 40.10-46.27 deg, n = 19 heaps,
-# 17.1 min; the classic chain rejected, 9.9 min). Both leave partly standing lumps out.
+# 17.1-18.1 min; the classic chain rejected, 9.9 min; 2026-12-20, another campaign seed:
+# consistent, 95 % CI 40.34-44.99 deg, n = 15 heaps, 14.5 min). Both leave partly standing lumps out.
 run: BO_ARGS := --budget 70 --max-verify 30
 run: bo
 
@@ -87,7 +88,8 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # widen; its report is still written. Widening G does not help (README, 2026-12-18): at
 # G = 0.26 three own fills gave a 36.9 deg heap, a partly standing lump and a standing
 # column, so G steepens the standard test by making columns stand, not heaps. Nor did
-# C = 0.45 (30.3 deg, n = 2) or a ten times slower lift (36.1 deg, n = 2); Table 5's friction
+# C = 0.45 (30.3 deg, n = 2), a ten times slower lift (36.1 deg, n = 2), LIGGGHTS' own
+# friction limit (tangential_reduce off, 33.4 deg, n = 2) or cdt rolling (36.4 deg, n = 2); Table 5's friction
 # corner (B, C, E, F high, A, D low) came closest; G searched from there
 #   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
 #     MF_ARGS="--budget 500 --factors G"
