@@ -47,6 +47,24 @@ def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
     assert res["bulk_density_kg_m3"] == pytest.approx(45.82, rel=0.06)
 
 
+def test_curved_straws_run_on_real_liggghts(liggghts, tmp_path):
+    """A bent straw is a template LIGGGHTS accepts: its file holds the arc, and the run ends
+    with a measured pile and records the curvature it ran with."""
+    import numpy as np
+
+    out = tmp_path / "bent"
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--set", "particles.curvature_deg=90",
+                                  "--set", 'material.straw.density_mode="particle"',
+                                  "--set", "material.straw.density_kg_m3=107.4", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "ok", res["reason"]
+    assert 5 < res["angle_deg"] < 85
+    upper = np.loadtxt(out / "straw_upper_hollow.multisphere")
+    assert np.ptp(upper[:, 2]) > 0.2 * np.ptp(upper[:, 0])  # an arc, not a line
+    assert "curvature 90 deg" in (out / "straw_upper_hollow.multisphere").read_text()
+
+
 def test_same_inputs_give_the_same_deck_byte_for_byte(config):
     spec = RunSpec({"jkr_surface_energy": 0.02}, 3, "tiny")
     a = render_deck(deck_context(config, spec, "x")[0])

@@ -68,6 +68,37 @@ def test_run_ids_depend_on_the_inputs_only(config, monkeypatch):
                                    "campaign.bo_budget": 99, "campaign.significance_level": 0.05})
     assert run_id_for(other, spec, "LIGGGHTS-PUBLIC 3.8.0") == rid
     assert rid == "fbd1b4d43ff58dad"  # the stored run store's ids: change only on purpose
+    # a new particle option at its neutral value keeps the id; set, it makes a new run
+    bent = load_config(overrides={"material.straw.density_mode": "particle", "particles.curvature_deg": 60.0})
+    assert run_id_for(bent, spec, "LIGGGHTS-PUBLIC 3.8.0") != rid
+
+
+def test_a_curved_straw_keeps_its_length_pitch_and_mass_share(config):
+    """Bent into an arc, each chain keeps its pitch and arc length; the turn between its end
+    spheres' tangents is the configured one; a ribbon's rows stay side by side."""
+    from strawcal.particles import straw_templates
+
+    fid = config.fidelity("standard")
+    straight = straw_templates(config, fid)
+    bent = straw_templates(load_config(overrides={"particles.curvature_deg": 90.0}), fid)
+    assert [(t.name, t.n_spheres, t.mass_fraction) for t in bent] == \
+        [(t.name, t.n_spheres, t.mass_fraction) for t in straight]
+    for t in bent:
+        c = np.array(t.centres())
+        assert c[:, 1].max() - c[:, 1].min() == pytest.approx((t.rows - 1) * t.spacing_m)
+        row = c[: t.n_spheres // t.rows]
+        steps = np.diff(row, axis=0)
+        if len(row) < 3:
+            continue
+        bend = (len(row) - 1) * t.spacing_m / (math.pi / 2)  # the arc's radius
+        chord = 2 * bend * math.sin(t.spacing_m / (2 * bend))
+        assert np.linalg.norm(steps, axis=1) == pytest.approx(chord)  # equal pitch along the arc
+        turn = math.degrees(math.atan2(steps[-1, 2], steps[-1, 0]) - math.atan2(steps[0, 2], steps[0, 0]))
+        assert turn == pytest.approx(90.0 * (len(row) - 2) / (len(row) - 1))  # tangents of the chords
+        assert abs(c[:, 2].mean()) < 1e-12 and np.ptp(c[:, 2]) > 0.2 * np.ptp(c[:, 0])
+    assert np.ptp(np.array(straight[0].centres())[:, 2]) == 0
+    with pytest.raises(Exception, match="curvature_deg"):
+        load_config(overrides={"particles.curvature_deg": 200.0})
 
 
 @pytest.mark.parametrize("final,filled,wall,standing", [

@@ -110,7 +110,16 @@ class Particles:
     # "ribbon": a flattened straw is two chains side by side (width = chain pitch + a sphere
     # diameter, about pi/2 of the tube's), a hollow one a single chain; "chain": both one chain
     flattened_shape: str = field(default="ribbon", metadata=_choice("ribbon", "chain"))
+    # a straw's centre line bent into a circular arc turning by this angle from end to end
+    # (length kept; ribbons bend across their width); 0: straight chains
+    curvature_deg: float = field(default=0.0, metadata=_num(0, 180, unit="deg"))
     classes: tuple[SizeClass, ...] = ()
+
+    def physics(self) -> dict[str, Any]:
+        """The fields that shape a run (what its id hashes). A straight straw leaves the
+        curvature out, as before the option existed, so that its runs keep their ids."""
+        return {k: v for k, v in dataclasses.asdict(self).items()
+                if not (k == "curvature_deg" and v == 0)}
 
 
 @dataclass(frozen=True)

@@ -280,7 +280,7 @@ def run_id_for(config: Config, spec: RunSpec, liggghts_version: str) -> str:
         "fidelity": config.fidelity(spec.fidelity).physics(),
         "straw": asdict(config.straw), "steel": asdict(config.steel),
         "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
-        "particles": asdict(config.particles),
+        "particles": config.particles.physics(),
         "angle_method": config.campaign.angle_method,
         "template": hashlib.sha256(template_text().encode()).hexdigest(),
         "liggghts": liggghts_version,

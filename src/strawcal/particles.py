@@ -27,13 +27,26 @@ class StrawTemplate:
     mass_fraction: float
     length_m: float
     rows: int = 1
+    curvature_rad: float = 0.0  # the centre line's turn from end to end (0: straight)
 
-    def sphere_lines(self) -> list[str]:
-        """Lines ``x y z r`` (m): ``rows`` chains along x, side by side in y, centred."""
+    def centres(self) -> list[tuple[float, float, float]]:
+        """Sphere centres (m): ``rows`` chains along x, side by side in y, centred; a curved
+        straw's chains follow a circular arc in the x-z plane of the same length."""
         per_row = self.n_spheres // self.rows
         half, half_w = (per_row - 1) / 2.0, (self.rows - 1) / 2.0
-        return [f"{(i - half) * self.spacing_m:.9e} {(j - half_w) * self.spacing_m:.9e} 0 "
-                f"{self.radius_m:.9e}" for j in range(self.rows) for i in range(per_row)]
+        arc = [(i - half) * self.spacing_m for i in range(per_row)]
+        if self.curvature_rad > 0 and per_row > 1:
+            bend = (per_row - 1) * self.spacing_m / self.curvature_rad  # the arc's radius
+            xz = [(bend * math.sin(s / bend), bend * (1 - math.cos(s / bend))) for s in arc]
+            z_mid = sum(z for _, z in xz) / len(xz)
+            xz = [(x, z - z_mid) for x, z in xz]
+        else:
+            xz = [(s, 0.0) for s in arc]
+        return [(x, (j - half_w) * self.spacing_m, z) for j in range(self.rows) for x, z in xz]
+
+    def sphere_lines(self) -> list[str]:
+        """Lines ``x y z r`` (m) of the sphere centres, the multisphere file's format."""
+        return [f"{x:.9e} {y:.9e} {z:.9e} {self.radius_m:.9e}" for x, y, z in self.centres()]
 
 
 def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
@@ -43,24 +56,26 @@ def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
     the scaled mean length: length = (n - 1) * spacing + 2 r (at least two spheres). A class
     with hollow fraction h gives a hollow template (mass share h) and a flattened one
     (1 - h); a share of zero gives no template. With ``flattened_shape = "chain"`` each class
-    is one chain template.
+    is one chain template. ``curvature_deg`` bends every chain into an arc of that turn.
     """
     r = config.particles.sphere_radius_mm * 1e-3
     spacing = fidelity.sphere_spacing_ratio * 2.0 * r
     flat_rows = 2 if config.particles.flattened_shape == "ribbon" else 1
+    bend = math.radians(config.particles.curvature_deg)
     out = []
     for c in config.particles.classes:
         length = c.mean_length_mm * 1e-3 * fidelity.length_scale
         n = max(2, round((length - 2 * r) / spacing) + 1)  # LIGGGHTS needs >= 2 spheres
         share = c.mass_percent / 100.0
         if flat_rows == 1:  # "chain": one template per class
-            out.append(StrawTemplate(c.name, n, r, spacing, share, (n - 1) * spacing + 2 * r))
+            out.append(StrawTemplate(c.name, n, r, spacing, share, (n - 1) * spacing + 2 * r,
+                                     curvature_rad=bend))
             continue
         for shape, rows, fraction in (("hollow", 1, c.hollow_fraction),
                                       ("flat", flat_rows, 1.0 - c.hollow_fraction)):
             if fraction > 0:
                 out.append(StrawTemplate(f"{c.name}_{shape}", n * rows, r, spacing,
-                                         share * fraction, (n - 1) * spacing + 2 * r, rows))
+                                         share * fraction, (n - 1) * spacing + 2 * r, rows, bend))
     return out
 
 
@@ -93,7 +108,8 @@ def write_inputs(run_dir: Path, templates: list[StrawTemplate], tube_text: str) 
         name = f"straw_{t.name}.multisphere"
         (run_dir / name).write_text(
             f"# strawcal straw class {t.name}: {t.n_spheres} spheres in {t.rows} row(s), r={t.radius_m:g} m, "
-            f"spacing {t.spacing_m:g} m, length {t.length_m:g} m\n" + "\n".join(t.sphere_lines()) + "\n")
+            f"spacing {t.spacing_m:g} m, length {t.length_m:g} m, "
+            f"curvature {math.degrees(t.curvature_rad):g} deg\n" + "\n".join(t.sphere_lines()) + "\n")
         names.append(name)
     (run_dir / "tube.stl").write_text(tube_text)
     names.append("tube.stl")
