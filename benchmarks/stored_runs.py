@@ -10,9 +10,11 @@ mean and counts them, as it does standing columns. Reads
 result.json files only, so it can watch a running campaign, for
 example a verification at standard that has not ended yet. The folder is a campaign (its
 runs in ``runs/*/``) or a folder of ``strawcal simulate --out`` folders (``*/result.json``).
-A run whose deck (``in.repose`` beside its result) lifts the cylinder at another speed, or
-uses another rolling-friction model or ``tangential_reduce`` setting, than the config's forms a
-point of its own, labelled with what differs (``strawcal simulate --set contact...`` probes).
+A run that simulated something else than the config says (another lift speed, contact law,
+particle model, fidelity setting or particle density in "particle" mode: result.json's
+``inputs``) forms a point of its own, labelled with what differs (``strawcal simulate --set``
+probes). Runs stored before result.json recorded its inputs are compared by their deck
+(``in.repose`` beside the result): lift speed, rolling-friction model and ``tangential_reduce``.
 Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
@@ -26,6 +28,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from strawcal.config import load_config
+from strawcal.deck import run_inputs
+from strawcal.errors import StrawcalError
 from strawcal.geometric import wall_flanks
 from strawcal.verdict import equivalence_verdict, partly_standing, verdict_of_runs
 
@@ -48,20 +52,14 @@ def main() -> None:
         if a.fidelity and r["fidelity"] != a.fidelity:
             continue
         point = tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items()))
-        groups[(r["fidelity"], point, _deck_facts(f.parent / "in.repose"))].append(r)
+        groups[(r["fidelity"], point, _differences(r, f.parent, cfg))].append(r)
     defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
     tol = cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
-    lift = cfg.apparatus.lift_speed_m_s
-    contact = {"rolling_friction": cfg.contact.rolling_friction_model,
-               "tangential_reduce": "on" if cfg.contact.tangential_reduce else "off"}
-    for (fid, point, facts), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
+    for (fid, point, differences), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
         if len(runs) < a.min_runs:
             continue
         changed = ", ".join(f"{k}={v:g}" for k, v in point if defaults.get(k) != v) or "the defaults"
-        speed, deck_contact = facts
-        if speed is not None and abs(speed - lift) > 1e-9:
-            changed += f", lifted at {speed:g} m/s (not {lift:g})"
-        changed += "".join(f", {k} {v} (not {contact[k]})" for k, v in deck_contact if v != contact[k])
+        changed += "".join(f", {d}" for d in differences)
         angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
         walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
         status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
@@ -85,21 +83,48 @@ def main() -> None:
                       + equivalence_verdict(angles, cfg.target(), tol).sentence())
 
 
-def _deck_facts(deck: Path) -> tuple[float | None, tuple[tuple[str, str], ...]]:
-    """From a run's deck: the lift speed (m/s) and the pair style's rolling-friction model and
-    ``tangential_reduce`` setting; None and () where the deck is not there."""
-    speed, contact = None, {}
+def _differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:
+    """What the run simulated otherwise than the config says, as "key value (not value)":
+    from result.json's ``inputs`` (every config value that shapes a run), or, for a run
+    stored before it recorded them, from its deck (lift speed and contact law only)."""
+    if not run.get("inputs"):
+        return _deck_differences(run_dir / "in.repose", cfg)
+    try:
+        expected = json.loads(json.dumps(run_inputs(cfg, run["fidelity"])))  # lists, as stored
+    except StrawcalError:  # a fidelity the config does not define: nothing to compare with
+        return ()
+    got, want = _flat(run["inputs"]), _flat(expected)
+    matched = got.get("straw.density_mode") == want.get("straw.density_mode") == "bulk-matched"
+    return tuple(f"{k} {got.get(k, 'unset')} (not {want.get(k, 'unset')})" for k in sorted(got.keys() | want.keys())
+                 if got.get(k) != want.get(k) and not (matched and k == "straw.density_kg_m3"))
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in tree.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def _deck_differences(deck: Path, cfg) -> tuple[str, ...]:
+    """From a run's deck: a lift speed, rolling-friction model or ``tangential_reduce``
+    setting other than the config's; () where the deck is not there."""
+    facts = {}
     try:
         for line in deck.read_text().splitlines():
             words = line.split()
             if words[:1] == ["fix"] and "move/mesh" in words and "linear" in words:
-                speed = float(words[-1])
+                facts["lift"] = float(words[-1])
             if words[:1] == ["pair_style"]:
-                contact = {k: words[i + 1] for i, k in enumerate(words[:-1])
-                           if k in ("rolling_friction", "tangential_reduce")}
+                facts |= {k: words[i + 1] for i, k in enumerate(words[:-1])
+                          if k in ("rolling_friction", "tangential_reduce")}
     except (OSError, ValueError):
         pass
-    return speed, tuple(sorted(contact.items()))
+    lift = cfg.apparatus.lift_speed_m_s
+    contact = {"rolling_friction": cfg.contact.rolling_friction_model,
+               "tangential_reduce": "on" if cfg.contact.tangential_reduce else "off"}
+    out = [f"lifted at {facts['lift']:g} m/s (not {lift:g})"] if abs(facts.get("lift", lift) - lift) > 1e-9 else []
+    return tuple(out + [f"{k} {facts[k]} (not {v})" for k, v in contact.items() if facts.get(k, v) != v])
 
 
 if __name__ == "__main__":

@@ -45,6 +45,9 @@ def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
     union = union_volume_inside(filled["x"], filled["y"], filled["z"], filled["radius"], 0.1, 0.2)
     assert union * res["particle_density_kg_m3"] == pytest.approx(inserted, rel=0.01)
     assert res["bulk_density_kg_m3"] == pytest.approx(45.82, rel=0.06)
+    # what the config put into it, for stored_runs to compare runs by
+    assert res["inputs"]["apparatus"]["lift_speed_m_s"] == 0.6 and res["inputs"]["fidelity"]["name"] == "tiny"
+    assert res["inputs"]["particles"]["curvature_deg"] == 0 and res["inputs"]["contact"]["tangential_reduce"]
 
 
 def test_curved_straws_run_on_real_liggghts(liggghts, tmp_path):
@@ -59,7 +62,7 @@ def test_curved_straws_run_on_real_liggghts(liggghts, tmp_path):
     assert r.exit_code == 0, r.output
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "ok", res["reason"]
-    assert 5 < res["angle_deg"] < 85
+    assert res["inputs"]["particles"]["curvature_deg"] == 90 and 5 < res["angle_deg"] < 85
     upper = np.loadtxt(out / "straw_upper_hollow.multisphere")
     assert np.ptp(upper[:, 2]) > 0.2 * np.ptp(upper[:, 0])  # an arc, not a line
     assert "curvature 90 deg" in (out / "straw_upper_hollow.multisphere").read_text()

@@ -212,6 +212,22 @@ def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp
     assert ("jkr_surface_energy=0.26, rolling_friction cdt (not epsd2), tangential_reduce off (not on): "
             "1 runs (ok 1)") in r.stdout, r.stdout
     assert "3 runs (ok 2, standing 1)" in r.stdout and "33.44 deg (n = 1)" in r.stdout
+    # a run that recorded its inputs is compared by all of them: here a particle model and a
+    # fidelity setting; its bulk-matched density is the fidelity's own, not a difference
+    from strawcal.config import load_config
+    from strawcal.deck import run_inputs
+
+    bent = load_config(overrides={"particles.curvature_deg": 60.0, "fidelity.standard.sphere_spacing_ratio": 0.6,
+                                  "material.straw.density_kg_m3": 118.34})
+    for name, cfg, angle in (("bent", bent, 39.5), ("plain", load_config(), 35.5)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "result.json").write_text(json.dumps(
+            {"fidelity": "standard", "parameters": point, "status": "ok", "angle_deg": angle, "seed": 1,
+             "inputs": run_inputs(cfg, "standard")}))
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert ("jkr_surface_energy=0.26, fidelity.sphere_spacing_ratio 0.6 (not 0.525), "
+            "particles.curvature_deg 60.0 (not 0.0): 1 runs (ok 1)") in r.stdout, r.stdout
+    assert "3 runs (ok 2, standing 1)" not in r.stdout and "4 runs (ok 3, standing 1)" in r.stdout
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr

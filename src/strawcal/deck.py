@@ -269,6 +269,23 @@ def render_deck(ctx: dict[str, Any]) -> str:
         raise ConfigError(f"deck template {TEMPLATE_NAME} needs a value it was not given: {exc}") from None
 
 
+def run_inputs(config: Config, fidelity: str, *, hashed: bool = False) -> dict[str, Any]:
+    """The config's part in a run besides its parameters and seed: the fidelity's physics,
+    materials, apparatus, contact law, particle model and angle method (result.json's
+    ``inputs``, so that a stored run says what it simulated). ``hashed``: as the run id
+    hashes them, without the options that are off (no rest checkpoints, straight straw),
+    so that runs from before those options keep their ids."""
+    fid = config.fidelity(fidelity)
+    return {
+        "fidelity": fid.physics() if hashed else
+        {k: v for k, v in asdict(fid).items() if k not in fid.OUTPUT_FIELDS},
+        "straw": asdict(config.straw), "steel": asdict(config.steel),
+        "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
+        "particles": config.particles.physics() if hashed else asdict(config.particles),
+        "angle_method": config.campaign.angle_method,
+    }
+
+
 def run_id_for(config: Config, spec: RunSpec, liggghts_version: str) -> str:
     """A short hash of the resolved inputs: parameters, seed, fidelity, physics, template."""
     payload = {
@@ -277,11 +294,7 @@ def run_id_for(config: Config, spec: RunSpec, liggghts_version: str) -> str:
         "seed": spec.seed,
         "phase": spec.phase,
         "packing_id": spec.packing_id,
-        "fidelity": config.fidelity(spec.fidelity).physics(),
-        "straw": asdict(config.straw), "steel": asdict(config.steel),
-        "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
-        "particles": config.particles.physics(),
-        "angle_method": config.campaign.angle_method,
+        **run_inputs(config, spec.fidelity, hashed=True),
         "template": hashlib.sha256(template_text().encode()).hexdigest(),
         "liggghts": liggghts_version,
     }

@@ -21,7 +21,7 @@ from . import __version__
 from .bulk import bulk_density
 from .cohesion import CONVERSION_TEXT
 from .config import Config
-from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, write_deck
+from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, run_inputs, write_deck
 from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, no_angle_status, pile_shape, profile_angle
@@ -66,6 +66,8 @@ class RunResult:
     media: dict[str, Any] = field(default_factory=dict)
     # the pile again at the fidelity's rest_checkpoints_s, after the rest criterion stopped
     rest_checkpoints: list[dict[str, Any]] = field(default_factory=list)
+    # what the config put into the run besides its parameters (strawcal.deck.run_inputs)
+    inputs: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return json_safe(asdict(self))
@@ -89,7 +91,7 @@ RUN_README = """# strawcal run {run_id}
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
 | `post/repose.pvd` | open in ParaView: the spheres (part 0) and the cylinder (part 1) as one time series; the `.vtp`/`.vtm` files it lists are LIGGGHTS' `dump custom/vtk` and `dump mesh/vtm` (fidelity option `vtk`) |
 | `collapse.webp`, `collapse.mp4` | the collapse movie, side view with the cylinder (fidelity option `movie`; its frames, dumped into `frames/`, are removed once it is made) |
-| `result.json` | status, reason, parameters, seed, fidelity, angles, costs |
+| `result.json` | status, reason, parameters, seed, fidelity, angles, costs, and the config values it ran with (`inputs`) |
 
 Parameters (natural units): {params}
 Seed {seed}, fidelity {fidelity}. {conversion}
@@ -176,7 +178,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
                   "energy_density_straw_steel_j_m3": ctx["cohesion_energy_density_straw_steel"],
                   "similarity_scale": ctx["cohesion_similarity_scale"]},
         particle_density_kg_m3=config.straw.density_kg_m3, density_mode=config.straw.density_mode,
-        packing_id=spec.packing_id,
+        packing_id=spec.packing_id, inputs=run_inputs(config, spec.fidelity),
     )
     if spec.phase == "lift" and not (out / RESTART_NAME).is_file():
         result.reason = (f"its shared packing {spec.packing_id} has no restart file "
