@@ -86,14 +86,19 @@ def main() -> None:
 def _differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:
     """What the run simulated otherwise than the config says, as "key value (not value)":
     from result.json's ``inputs`` (every config value that shapes a run), or, for a run
-    stored before it recorded them, from its deck (lift speed and contact law only)."""
+    stored before it recorded them, from its deck (lift speed and contact law only). A key
+    its record lacks is an option added since: the run had it at its embedded default, the
+    neutral value under which older runs keep their ids."""
     if not run.get("inputs"):
         return _deck_differences(run_dir / "in.repose", cfg)
     try:
-        expected = json.loads(json.dumps(run_inputs(cfg, run["fidelity"])))  # lists, as stored
+        want = _flat(json.loads(json.dumps(run_inputs(cfg, run["fidelity"]))))  # lists, as stored
     except StrawcalError:  # a fidelity the config does not define: nothing to compare with
         return ()
-    got, want = _flat(run["inputs"]), _flat(expected)
+    try:
+        got = _flat(json.loads(json.dumps(run_inputs(load_config(), run["fidelity"])))) | _flat(run["inputs"])
+    except StrawcalError:
+        got = _flat(run["inputs"])
     matched = got.get("straw.density_mode") == want.get("straw.density_mode") == "bulk-matched"
     return tuple(f"{k} {got.get(k, 'unset')} (not {want.get(k, 'unset')})" for k in sorted(got.keys() | want.keys())
                  if got.get(k) != want.get(k) and not (matched and k == "straw.density_kg_m3"))

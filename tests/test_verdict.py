@@ -228,6 +228,14 @@ def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp
     assert ("jkr_surface_energy=0.26, fidelity.sphere_spacing_ratio 0.6 (not 0.525), "
             "particles.curvature_deg 60.0 (not 0.0): 1 runs (ok 1)") in r.stdout, r.stdout
     assert "3 runs (ok 2, standing 1)" not in r.stdout and "4 runs (ok 3, standing 1)" in r.stdout
+    # a record from before an option existed ran at its neutral default: no difference
+    older = run_inputs(load_config(), "standard")
+    del older["particles"]["curvature_deg"]
+    (tmp_path / "older").mkdir()
+    (tmp_path / "older" / "result.json").write_text(json.dumps(
+        {"fidelity": "standard", "parameters": point, "status": "ok", "angle_deg": 34.5, "seed": 2, "inputs": older}))
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert "5 runs (ok 4, standing 1)" in r.stdout and "unset" not in r.stdout, r.stdout
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
