@@ -89,7 +89,8 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # G = 0.26 three own fills gave a 36.9 deg heap, a partly standing lump and a standing
 # column, so G steepens the standard test by making columns stand, not heaps. Nor did
 # C = 0.45 (30.3 deg, n = 2), a ten times slower lift (36.1 deg, n = 2), LIGGGHTS' own
-# friction limit (tangential_reduce off, 33.4 deg, n = 2) or cdt rolling (36.4 deg, n = 2); Table 5's friction
+# friction limit (tangential_reduce off, 33.4 deg, n = 2), cdt rolling (36.4 deg, n = 2) or straws
+# bent by 60 deg (particles.curvature_deg, 34.7 deg, n = 4); Table 5's friction
 # corner (B, C, E, F high, A, D low) came closest; G searched from there
 #   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
 #     MF_ARGS="--budget 500 --factors G"
