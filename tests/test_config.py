@@ -77,6 +77,12 @@ def test_class_shares_must_add_up():
             {"name": "a", "mean_length_mm": 10, "mass_percent": 50}]})
 
 
+def test_a_bend_without_straws_is_refused_not_ignored():
+    with pytest.raises(ConfigError, match=r"curvature_deg = 30 bends straw chains.*set curvature_deg = 0"):
+        load_config(overrides={"particles.model": "spheres", "particles.curvature_deg": 30.0})
+    assert load_config(overrides={"particles.model": "spheres"}).particles.curvature_deg == 0
+
+
 def test_table5_corner_config_sets_a_to_f_at_table5s_steep_corner():
     """The shipped corner config: restitutions at Table 5's lows, frictions at its highs, the
     rest (G, ranges, material, apparatus) as the embedded default."""

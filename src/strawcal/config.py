@@ -463,6 +463,9 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
     particles = _build(Particles, parts, "particles", classes=classes)
     if particles.model == "straw" and not classes:
         raise ConfigError("particles.model = 'straw' needs at least one [[particles.classes]] entry.")
+    if particles.model == "spheres" and particles.curvature_deg:
+        raise ConfigError(f"particles.curvature_deg = {particles.curvature_deg:g} bends straw chains, but "
+                          "particles.model = 'spheres' has none; set curvature_deg = 0 or model = 'straw'.")
     total = sum(c.mass_percent for c in classes)
     if classes and abs(total - 100.0) > 0.5:
         raise ConfigError(f"particles.classes mass_percent adds up to {total:.2f} %; it must add up to"
