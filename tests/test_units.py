@@ -97,6 +97,11 @@ def test_a_curved_straw_keeps_its_length_pitch_and_mass_share(config):
         assert turn == pytest.approx(90.0 * (len(row) - 2) / (len(row) - 1))  # tangents of the chords
         assert abs(c[:, 2].mean()) < 1e-12 and np.ptp(c[:, 2]) > 0.2 * np.ptp(c[:, 0])
     assert np.ptp(np.array(straight[0].centres())[:, 2]) == 0
+    # straight straw hashes as before the option (run ids, density matches); bent, its own
+    from strawcal.density import _key
+    assert "curvature_deg" not in config.particles.physics()
+    bent_cfg = load_config(overrides={"particles.curvature_deg": 90.0})
+    assert _key(bent_cfg, "quick", "v") != _key(config, "quick", "v")
     with pytest.raises(Exception, match="curvature_deg"):
         load_config(overrides={"particles.curvature_deg": 200.0})
 

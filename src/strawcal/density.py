@@ -66,7 +66,7 @@ def _key(config: Config, fidelity: str, version: str) -> str:
     fid = {k: v for k, v in config.fidelity(fidelity).physics().items() if k not in AFTER_FILL}
     payload = {"straw": straw, "fidelity": fid,
                "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
-               "particles": asdict(config.particles), "defaults": config.space.defaults(),
+               "particles": config.particles.physics(), "defaults": config.space.defaults(),
                "steel": asdict(config.steel), "seeds": CALIBRATION_SEEDS,
                "tolerance": config.campaign.density_tolerance_percent,
                "template": hashlib.sha256(template_text().encode()).hexdigest(), "liggghts": version}
