@@ -92,6 +92,7 @@ def test_database_seed_add_export_and_round_trip_in_liggghts(tmp_path, liggghts)
     assert shown["id"] == sid and shown["provenance"]["verified_mean_deg"] == 42.1
     assert shown["provenance"]["liggghts_version"].startswith("LIGGGHTS")
     assert "sjkr" in shown["provenance"]["conversion"]
+    assert shown["provenance"]["particles"]["curvature_deg"] == 60.0  # the verified runs' straw
     inc = mdb.export("wheat_straw", "liggghts")
     assert "cohesionEnergyDensity peratomtypepair 2" in inc
     assert json.loads(mdb.export("wheat_straw", "json"))["parameters"]["jkr_surface_energy"] == 0.03
@@ -125,7 +126,8 @@ def _fake_campaign(tmp_path, verdict="consistent"):
               "jkr_surface_energy": 0.03}
     (run / "result.json").write_text(json.dumps({
         "status": "ok", "parameters": params, "fidelity": "quick", "angle_method": "image",
-        "liggghts_version": "LIGGGHTS-PUBLIC 3.8.0", "cohesion": {"text": "sjkr pull-off", "similarity_scale": 0.7}}))
+        "liggghts_version": "LIGGGHTS-PUBLIC 3.8.0", "cohesion": {"text": "sjkr pull-off", "similarity_scale": 0.7},
+        "inputs": {"particles": {"model": "straw", "curvature_deg": 60.0}}}))
     from strawcal.stages.artifacts import RunStatus, VerifyRun, VerifySummary
     (camp / "verify").mkdir()
     VerifySummary(source=str(camp / "ccd"), model="rsm", parameters={"jkr_surface_energy": 0.03},

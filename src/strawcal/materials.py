@@ -194,6 +194,9 @@ class MaterialDB:
                 "density_mode": run.get("density_mode"),
                 "particle_density_kg_m3": run.get("particle_density_kg_m3"),
                 "bulk_density_kg_m3": run.get("bulk_density_kg_m3"),
+                # and to its particle model (shape, curvature, classes: result.json's inputs;
+                # None for runs from before they were recorded)
+                "particles": (run.get("inputs") or {}).get("particles"),
                 "date": _now()}
 
         def tx(c):
