@@ -22,6 +22,7 @@ Usage:
 """
 
 import argparse
+import functools
 import json
 import statistics
 from collections import defaultdict
@@ -31,6 +32,7 @@ from strawcal.config import load_config
 from strawcal.deck import run_inputs
 from strawcal.errors import StrawcalError
 from strawcal.geometric import wall_flanks
+from strawcal.store import json_safe
 from strawcal.verdict import equivalence_verdict, partly_standing, verdict_of_runs
 
 
@@ -91,17 +93,27 @@ def _differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:
     neutral value under which older runs keep their ids."""
     if not run.get("inputs"):
         return _deck_differences(run_dir / "in.repose", cfg)
-    try:
-        want = _flat(json.loads(json.dumps(run_inputs(cfg, run["fidelity"]))))  # lists, as stored
-    except StrawcalError:  # a fidelity the config does not define: nothing to compare with
+    want = _recorded(cfg, run["fidelity"])
+    if want is None:  # a fidelity the config does not define: nothing to compare with
         return ()
-    try:
-        got = _flat(json.loads(json.dumps(run_inputs(load_config(), run["fidelity"])))) | _flat(run["inputs"])
-    except StrawcalError:
-        got = _flat(run["inputs"])
+    got = (_recorded(_embedded(), run["fidelity"]) or {}) | _flat(run["inputs"])
     matched = got.get("straw.density_mode") == want.get("straw.density_mode") == "bulk-matched"
     return tuple(f"{k} {got.get(k, 'unset')} (not {want.get(k, 'unset')})" for k in sorted(got.keys() | want.keys())
                  if got.get(k) != want.get(k) and not (matched and k == "straw.density_kg_m3"))
+
+
+def _recorded(cfg, fidelity: str) -> dict | None:
+    """A config's ``inputs`` for a fidelity as result.json stores them (json_safe: lists for
+    tuples), flattened to dotted keys; None where the config has no such fidelity."""
+    try:
+        return _flat(json_safe(run_inputs(cfg, fidelity)))
+    except StrawcalError:
+        return None
+
+
+@functools.cache
+def _embedded():
+    return load_config()
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:
