@@ -50,6 +50,52 @@ def test_blow_up_is_unstable(fake_liggghts, tmp_path):
     assert res["status"] == "unstable" and "nan" in res["reason"]
 
 
+def _thermo_log(*rows_and_lines: str) -> str:
+    """A shell body writing a LIGGGHTS-like log.liggghts: thermo tables and the deck's prints."""
+    lines = []
+    for item in rows_and_lines:
+        lines.append("    Step    Atoms           vrms            top" if item == "table" else item)
+    return "printf '%s\\n' " + " ".join(f"'{x}'" for x in lines) + " > log.liggghts; exit 0"
+
+
+def test_spheres_thrown_out_of_the_domain_are_unstable_not_ok(fake_liggghts, tmp_path):
+    # the deck ignores lost atoms, so a run blown up by too large a step ends "normally" with a
+    # few hundred of its spheres left (seen at standard at 0.3 of the Rayleigh time)
+    fake_liggghts(_thermo_log(
+        "table", "       1    21084   0.0001   0.53", "    6427    21084   1.15   0.43",
+        "WARNING: time step way too large - particles relativley move further than the minimum "
+        "radius in one step (./src/fix_check_timestep_gran.cpp:226)",
+        "    9181      954   15.07   0.54", "Loop time of 1 on 1 procs for 9181 steps with 954 atoms",
+        "STRAWCAL phase=settled step=9181 vrms=0.5 top=0.12", "Deleted 0 atoms, new total = 552",
+        "table", "    9182      552   0.50   0.12", "Loop time of 1 on 1 procs for 1 steps with 552 atoms",
+        "STRAWCAL phase=filled step=9182 top=0.12", "STRAWCAL phase=done step=9182"))
+    r, out = _simulate(tmp_path)
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable" and res["angle_deg"] is None
+    assert "20130 of 21084 spheres left the domain (95 %" in res["reason"]
+    assert "timestep_rayleigh_fraction" in res["reason"]
+
+
+def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up():
+    from strawcal.runner import _instability, lost_spheres
+    log = "\n".join([
+        "    Step    Atoms           vrms            top", "       1    21084   0.0001   0.53",
+        "   37926    21078   0.001   0.21",  # one straw of 6 spheres bounced out: counted
+        "Loop time of 1 on 1 procs for 37926 steps with 21078 atoms",
+        "STRAWCAL phase=settled step=37927 vrms=0.0009 top=0.2056",
+        "Deleted 693 atoms, new total = 20385",  # the strike-off, and then the bodies it cut
+        "    Step    Atoms           vrms            top", "   37927    20385   0.001   0.18",
+        "   38829    20084   0.001   0.18", "Loop time of 1 on 1 procs for 903 steps with 20084 atoms",
+        "STRAWCAL phase=filled step=38830 top=0.1798", "STRAWCAL phase=done step=84725"])
+    assert lost_spheres(log) == (6, 21084)
+    assert _instability(log, {}) is None
+    # 1,500 spheres gone from the resting pile are no removal of the deck's: a blow-up
+    rest = log.replace("STRAWCAL phase=done", "    Step    Atoms           vrms            top\n"
+                       "   84000    18584   3.2   0.35\nSTRAWCAL phase=done")
+    assert lost_spheres(rest) == (1506, 21084)
+    assert _instability(rest, {}).startswith("1506 of 21084 spheres left the domain (7 %")
+
+
 def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setenv("STRAWCAL_LIGGGHTS", "/nonexistent/liggghts")
     r, out = _simulate(tmp_path)

@@ -100,7 +100,48 @@ def parse_log(text: str) -> tuple[dict[str, dict[str, str]], list[str], dict[str
     return phases, errors, warnings
 
 
-def _instability(text: str, phases: dict[str, dict[str, str]]) -> str | None:
+# spheres a run may drop out of the domain (``thermo_modify lost ignore``) before it counts as a
+# blow-up, as a share of the most it held: healthy standard runs lose at most 0.6 % (a straw
+# bouncing out; the bodies cut by the strike-off are not counted), a run blown up by too large a
+# step 97 % (measured over 681 stored logs, 2026-12-20)
+LOST_SHARE_UNSTABLE = 0.05
+_THERMO_ROW = re.compile(r"^\s*(\d+)\s+(\d+)\s+\S")
+_DELETED = re.compile(r"Deleted \d+ atoms, new total = (\d+)")
+
+
+def lost_spheres(log_text: str) -> tuple[int, int]:
+    """Spheres that vanished from the thermo output's atom count, and the most it held.
+
+    The deck ignores lost atoms, so a blow-up that throws spheres out of the domain shows
+    only as a falling count. Deliberate removals are not counted: ``delete_atoms`` (which
+    prints its new total) and the rest of each body it cut, which LIGGGHTS removes in the
+    run that follows, before the deck's next phase line. Give it one copy of the output
+    (the log file, not the log and stdout together).
+    """
+    prev: int | None = None
+    lost = peak = 0
+    in_table = removing = False
+    for line in log_text.splitlines():
+        head = line.split()
+        if head[:2] == ["Step", "Atoms"]:
+            in_table = True
+        elif line.startswith("Loop time"):
+            in_table = False
+        elif m := _DELETED.search(line):
+            prev, removing = int(m.group(1)), True
+        elif line.startswith("STRAWCAL phase="):
+            removing = False
+        elif in_table and (m := _THERMO_ROW.match(line)):
+            atoms = int(m.group(2))
+            peak = max(peak, atoms)
+            if prev is not None and atoms < prev and not removing:
+                lost += prev - atoms
+            prev = atoms
+    return lost, peak
+
+
+def _instability(text: str, phases: dict[str, dict[str, str]], log_text: str | None = None,
+                 ) -> str | None:
     for ph in phases.values():
         for key in ("vrms", "top"):
             if key in ph:
@@ -114,6 +155,14 @@ def _instability(text: str, phases: dict[str, dict[str, str]]) -> str | None:
         return "thermo output contains nan/inf (numerical blow-up)"
     if "Lost atoms" in text:
         return "LIGGGHTS lost atoms"
+    lost, peak = lost_spheres(text if log_text is None else log_text)
+    if peak and lost > LOST_SHARE_UNSTABLE * peak:
+        why = (f"{lost} of {peak} spheres left the domain ({100 * lost / peak:.0f} %, more than "
+               f"{100 * LOST_SHARE_UNSTABLE:g} %): the simulation blew up")
+        if "time step way too large" in text:
+            why += ("; LIGGGHTS warned that the time step is way too large (spheres move further "
+                    "than their radius in one step): lower the fidelity's timestep_rayleigh_fraction")
+        return why
     return None
 
 
@@ -184,12 +233,13 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
                 _LIVE.discard(proc)
     wall = time.perf_counter() - start
 
-    text = ""
+    texts = {}
     for name in (LOG_NAME, STDOUT_NAME):
         try:
-            text += (run_dir / name).read_text(errors="replace") + "\n"
+            texts[name] = (run_dir / name).read_text(errors="replace")
         except OSError:
             pass
+    text = "".join(t + "\n" for t in texts.values())
     phases, errors, warnings = parse_log(text)
     log = str(log_path if log_path.exists() else run_dir / STDOUT_NAME)
 
@@ -200,7 +250,7 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     elif returncode != 0:
         status, reason = "failed", f"LIGGGHTS exited with status {returncode}" + (
             " (killed by a signal)" if returncode is not None and returncode < 0 else "")
-    elif (why := _instability(text, phases)) is not None:
+    elif (why := _instability(text, phases, texts.get(LOG_NAME, texts.get(STDOUT_NAME)))) is not None:
         status, reason = "unstable", why
     elif "done" not in phases:
         status, reason = "failed", "LIGGGHTS finished without reaching the end of the deck"
