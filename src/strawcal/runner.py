@@ -101,9 +101,9 @@ def parse_log(text: str) -> tuple[dict[str, dict[str, str]], list[str], dict[str
 
 
 # spheres a run may drop out of the domain (``thermo_modify lost ignore``) before it counts as a
-# blow-up, as a share of the most it held: healthy standard runs lose at most 0.6 % (a straw
-# bouncing out; the bodies cut by the strike-off are not counted), a run blown up by too large a
-# step 97 % (measured over 681 stored logs, 2026-12-20)
+# blow-up, as a share of the most it held: of 669 healthy stored logs 663 lost none and the
+# worst 0.58 % (a straw bouncing out; the bodies cut by the strike-off are not counted), the 4
+# runs blown up by too large a step 97 % (benchmarks/lost_spheres.py, 2026-12-20)
 LOST_SHARE_UNSTABLE = 0.05
 _THERMO_ROW = re.compile(r"^\s*(\d+)\s+(\d+)\s+\S")
 _DELETED = re.compile(r"Deleted \d+ atoms, new total = (\d+)")

@@ -1,0 +1,54 @@
+"""How many spheres stored runs lost out of the domain: the figures behind the runner's rule.
+
+The deck ignores lost atoms, so a simulation that blows up ends "normally" with part of its
+spheres gone. ``strawcal.runner`` records a run as unstable when it lost more than
+``LOST_SHARE_UNSTABLE`` of the most spheres it held (the strike-off's removals not counted,
+``strawcal.runner.lost_spheres``). This script reads every ``log.liggghts`` under the folders
+or files given and prints how many logs it read, the largest share lost by a log the rule
+passes, the shares' distribution, and each log the rule flags. Usage:
+
+    python benchmarks/lost_spheres.py runs [more folders or log files ...]
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from strawcal.runner import LOST_SHARE_UNSTABLE, lost_spheres
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("paths", nargs="+", type=Path, help="folders (searched for log.liggghts) or log files")
+    a = ap.parse_args()
+    logs = []
+    for p in a.paths:
+        if p.is_dir():
+            logs += sorted(p.rglob("log.liggghts"))
+        elif p.is_file():
+            logs.append(p)
+        else:
+            ap.error(f"{p} is neither a folder nor a file")
+    rows = []
+    for log in logs:
+        lost, peak = lost_spheres(log.read_text(errors="replace"))
+        if peak:
+            rows.append((lost / peak, lost, peak, log))
+    if not rows:
+        sys.exit(f"no LIGGGHTS log with a thermo table under {', '.join(map(str, a.paths))}")
+    passed = [r for r in rows if r[0] <= LOST_SHARE_UNSTABLE]
+    flagged = [r for r in rows if r[0] > LOST_SHARE_UNSTABLE]
+    print(f"{len(rows)} logs; the rule (more than {100 * LOST_SHARE_UNSTABLE:g} % of the spheres lost) "
+          f"flags {len(flagged)}")
+    if passed:
+        share, lost, peak, log = max(passed)
+        print(f"  largest loss it passes: {lost} of {peak} spheres ({100 * share:.2f} %), {log}")
+        for upto in (0.0, 0.001, 0.01, LOST_SHARE_UNSTABLE):
+            n = sum(r[0] <= upto for r in passed)
+            print(f"  lost at most {100 * upto:g} %: {n} logs")
+    for share, lost, peak, log in sorted(flagged, reverse=True):
+        print(f"  FLAGGED {lost} of {peak} spheres ({100 * share:.1f} %): {log}")
+
+
+if __name__ == "__main__":
+    main()
