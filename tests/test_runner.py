@@ -76,7 +76,7 @@ def test_spheres_thrown_out_of_the_domain_are_unstable_not_ok(fake_liggghts, tmp
     assert "timestep_rayleigh_fraction" in res["reason"]
 
 
-def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up():
+def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):
     from strawcal.runner import _instability, lost_spheres
     log = "\n".join([
         "    Step    Atoms           vrms            top", "       1    21084   0.0001   0.53",
@@ -94,6 +94,19 @@ def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up():
                        "   84000    18584   3.2   0.35\nSTRAWCAL phase=done")
     assert lost_spheres(rest) == (1506, 21084)
     assert _instability(rest, {}).startswith("1506 of 21084 spheres left the domain (7 %")
+    # benchmarks/lost_spheres.py prints the same figures over a store's logs
+    import subprocess
+    import sys
+    from pathlib import Path
+    for name, text in (("healthy", log), ("blown", rest)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "log.liggghts").write_text(text)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "lost_spheres.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True,
+                         check=True).stdout
+    assert "2 logs; the rule (more than 5 % of the spheres lost) flags 1" in out
+    assert "largest loss it passes: 6 of 21084 spheres (0.03 %)" in out
+    assert "FLAGGED 1506 of 21084 spheres (7.1 %)" in out and "blown" in out
 
 
 def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
