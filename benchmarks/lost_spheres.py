@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from strawcal.runner import LOST_SHARE_UNSTABLE, lost_spheres
+from strawcal.runner import LOST_SHARE_UNSTABLE, blew_up, lost_spheres
 
 
 def main():
@@ -33,11 +33,11 @@ def main():
     for log in logs:
         lost, peak = lost_spheres(log.read_text(errors="replace"))
         if peak:
-            rows.append((lost / peak, lost, peak, log))
+            rows.append((lost / peak, lost, peak, log, blew_up(lost, peak)))
     if not rows:
         sys.exit(f"no LIGGGHTS log with a thermo table under {', '.join(map(str, a.paths))}")
-    passed = [r for r in rows if r[0] <= LOST_SHARE_UNSTABLE]
-    flagged = [r for r in rows if r[0] > LOST_SHARE_UNSTABLE]
+    passed = [r[:4] for r in rows if not r[4]]
+    flagged = [r[:4] for r in rows if r[4]]
     print(f"{len(rows)} logs; the rule (more than {100 * LOST_SHARE_UNSTABLE:g} % of the spheres lost) "
           f"flags {len(flagged)}")
     if passed:

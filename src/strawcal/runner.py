@@ -101,9 +101,9 @@ def parse_log(text: str) -> tuple[dict[str, dict[str, str]], list[str], dict[str
 
 
 # spheres a run may drop out of the domain (``thermo_modify lost ignore``) before it counts as a
-# blow-up, as a share of the most it held: of 669 healthy stored logs 663 lost none and the
-# worst 0.58 % (a straw bouncing out; the bodies cut by the strike-off are not counted), the 4
-# runs blown up by too large a step 97 % (benchmarks/lost_spheres.py, 2026-12-20)
+# blow-up, as a share of the most it held: of 670 healthy stored logs 664 lost none and the
+# worst 0.58 % (a straw bouncing out; the bodies cut by the strike-off are not counted), the 6
+# runs blown up by too large a step 93-97 % (benchmarks/lost_spheres.py, 2026-12-20)
 LOST_SHARE_UNSTABLE = 0.05
 _THERMO_ROW = re.compile(r"^\s*(\d+)\s+(\d+)\s+\S")
 _DELETED = re.compile(r"Deleted \d+ atoms, new total = (\d+)")
@@ -140,6 +140,11 @@ def lost_spheres(log_text: str) -> tuple[int, int]:
     return lost, peak
 
 
+def blew_up(lost: int, peak: int) -> bool:
+    """Whether a run that lost ``lost`` of the ``peak`` spheres it held counts as blown up."""
+    return peak > 0 and lost > LOST_SHARE_UNSTABLE * peak
+
+
 def _instability(text: str, phases: dict[str, dict[str, str]], log_text: str | None = None,
                  ) -> str | None:
     for ph in phases.values():
@@ -156,7 +161,7 @@ def _instability(text: str, phases: dict[str, dict[str, str]], log_text: str | N
     if "Lost atoms" in text:
         return "LIGGGHTS lost atoms"
     lost, peak = lost_spheres(text if log_text is None else log_text)
-    if peak and lost > LOST_SHARE_UNSTABLE * peak:
+    if blew_up(lost, peak):
         why = (f"{lost} of {peak} spheres left the domain ({100 * lost / peak:.0f} %, more than "
                f"{100 * LOST_SHARE_UNSTABLE:g} %): the simulation blew up")
         if "time step way too large" in text:
