@@ -15,6 +15,9 @@ particle model, fidelity setting or particle density in "particle" mode: result.
 ``inputs``) forms a point of its own, labelled with what differs (``strawcal simulate --set``
 probes). Runs stored before result.json recorded its inputs are compared by their deck
 (``in.repose`` beside the result): lift speed, rolling-friction model and ``tangential_reduce``.
+A run recorded ok whose log shows a blow-up by today's rules (``strawcal.runner.stored_instability``:
+stored before strawcal counted lost spheres) counts as unstable here, and is listed at the end;
+the store itself is not changed (a campaign that reuses the run records it so).
 Usage:
 
     python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
@@ -32,7 +35,8 @@ from strawcal.config import load_config
 from strawcal.deck import run_inputs
 from strawcal.errors import StrawcalError
 from strawcal.geometric import wall_flanks
-from strawcal.store import json_safe
+from strawcal.runner import LOG_NAME, stored_instability
+from strawcal.store import FINISHED_OK, json_safe
 from strawcal.verdict import equivalence_verdict, partly_standing, verdict_of_runs
 
 
@@ -49,10 +53,14 @@ def main() -> None:
         ap.error(f"no runs in {a.campaign}: give a campaign folder (runs/*/result.json) "
                  "or a folder of `strawcal simulate --out` folders (*/result.json)")
     groups: dict[tuple, list[dict]] = defaultdict(list)
+    blown: list[tuple[Path, str]] = []
     for f in files:
         r = json.loads(f.read_text())
         if a.fidelity and r["fidelity"] != a.fidelity:
             continue
+        if r["status"] in FINISHED_OK and (why := stored_instability(f.parent / LOG_NAME)) is not None:
+            blown.append((f.parent, why))
+            r = {**r, "status": "unstable", "angle_deg": None}
         point = tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items()))
         groups[(r["fidelity"], point, _differences(r, f.parent, cfg))].append(r)
     defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
@@ -83,6 +91,8 @@ def main() -> None:
             if len(angles) >= 2:
                 print("  with them in the mean, for comparison: "
                       + equivalence_verdict(angles, cfg.target(), tol).sentence())
+    for run_dir, why in blown:
+        print(f"recorded ok but blew up, counted unstable above: {run_dir}: {why}")
 
 
 def _differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:

@@ -364,6 +364,68 @@ def test_a_failed_shared_packing_fails_its_points_as_data_and_retry_redoes_it(tm
 
 
 
+# the thermo rows of a run that threw 95 % of its spheres out of the domain, which strawcal
+# recorded as ok before it counted lost spheres (5a0afdc; the deck ignores lost atoms)
+_BLOWN_UP_ROWS = "    Step    Atoms    vrms    top\n     100     2000   0.1   0.1\n     200      100   15.0   0.5\n"
+
+
+def test_a_stored_run_that_blew_up_is_found_on_reuse_and_retry_redoes_it(tmp_path, monkeypatch):
+    """A reused run is checked again against today's blow-up rules: one recorded ok whose log
+    shows a blow-up becomes a recorded unstable run in place (no call); --retry-failed redoes it."""
+    from strawcal.config import load_config
+
+    state = _use_fake_liggghts(tmp_path, monkeypatch)
+    cfg = load_config(overrides={"material.straw.density_mode": "particle"})
+
+    def evaluate(**kw):
+        ev = Evaluator(cfg, tmp_path / "c", fidelity="tiny", jobs=1, shared_packings=False, **kw)
+        return ev.evaluate([{"G": 0.05}], [1], "t")[0]
+
+    ok = evaluate()
+    run = tmp_path / "c" / "runs" / ok["run_id"]
+    assert ok["status"] == "ok" and evaluate() == ok and len(calls(state)) == 1  # a healthy log passes
+    with open(run / "log.liggghts", "a") as fh:
+        fh.write(_BLOWN_UP_ROWS)
+    again = evaluate()
+    assert again["status"] == "unstable" and again["angle_deg"] is None and len(calls(state)) == 1
+    assert again["reason"].startswith("1900 of 2000 spheres left the domain (95 %")
+    assert f"found when the run was reused: strawcal {ok['strawcal_version']} had recorded ok at " \
+           f"{ok['angle_deg']:.2f} deg; log: {run / 'log.liggghts'}" in again["reason"]
+    assert json.loads((run / "result.json").read_text()) == again and evaluate() == again
+    retry = evaluate(retry_failed=True)
+    assert retry["status"] == "ok" and len(calls(state)) == 2
+    kept = json.loads((tmp_path / "c" / "runs" / "failed-attempts" / ok["run_id"] / "1" / "result.json").read_text())
+    assert kept == again  # the unstable record and its log are kept beside the new run
+
+
+def test_a_cached_density_match_that_averaged_a_blown_up_fill_is_matched_again(tmp_path, monkeypatch):
+    from strawcal import density, simulate
+    from strawcal.config import load_config
+
+    _use_fake_liggghts(tmp_path, monkeypatch)
+    cfg = load_config()
+    home = tmp_path / "key"
+    home.mkdir()
+    match = density.DensityMatch("bulk-matched", "tiny", 120.0, 46.1, 46.0, 3.0,
+                                 ({"particle_density_kg_m3": 120.0},), "key")
+    density.atomic_write_json(home / density.RECORD_NAME, match.to_json())
+    for seed in density.CALIBRATION_SEEDS:
+        (home / f"step1_seed{seed}").mkdir()
+        (home / f"step1_seed{seed}" / "log.liggghts").write_text("STRAWCAL phase=filled step=1\n")
+    fills = []
+    monkeypatch.setattr(simulate, "execute_run", lambda *a, **k: fills.append(a) or 1 / 0)
+    said = []
+    cfg_out, found = density._match(cfg, "tiny", home, "v", "key", None, 1, said.append)
+    assert found == match and cfg_out.straw.density_kg_m3 == 120.0 and not fills  # healthy: reused
+    seed = density.CALIBRATION_SEEDS[-1]
+    with open(home / f"step1_seed{seed}" / "log.liggghts", "a") as fh:
+        fh.write(_BLOWN_UP_ROWS)
+    with pytest.raises(ZeroDivisionError):  # it fills again (the stand-in fill raises)
+        density._match(cfg, "tiny", home, "v", "key", None, 1, said.append)
+    assert fills and not (home / density.RECORD_NAME).exists()
+    assert f"rests on a fill that blew up (step1_seed{seed}: 1900 of 2000 spheres left" in said[0]
+
+
 def test_a_timeout_while_resting_on_keeps_the_run_and_the_checkpoints_it_reached(tmp_path, monkeypatch):
     """LIGGGHTS is killed for its timeout after the rest criterion stopped the run, while it
     rests on to its second checkpoint: the run keeps its own angle and the first checkpoint,

@@ -236,6 +236,13 @@ def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp
         {"fidelity": "standard", "parameters": point, "status": "ok", "angle_deg": 34.5, "seed": 2, "inputs": older}))
     r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert "5 runs (ok 4, standing 1)" in r.stdout and "unset" not in r.stdout, r.stdout
+    # a run recorded ok before strawcal counted lost spheres, whose log shows a blow-up
+    (tmp_path / "older" / "log.liggghts").write_text(
+        "    Step    Atoms    vrms    top\n     100     2000   0.1   0.1\n     200      100   15.0   0.5\n")
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert "5 runs (ok 3, standing 1, unstable 1)" in r.stdout, r.stdout
+    assert f"recorded ok but blew up, counted unstable above: {tmp_path / 'older'}: 1900 of 2000 spheres" in r.stdout
+    assert json.loads((tmp_path / "older" / "result.json").read_text())["status"] == "ok"  # the store is unchanged
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr

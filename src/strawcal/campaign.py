@@ -23,6 +23,7 @@ from typing import Any
 from .config import Config
 from .errors import ConfigError
 from .executors import make_executor
+from .runner import LOG_NAME, stored_instability
 from .simulate import RESULT_NAME, RunResult, execute_run, prepare_run
 from .store import FINISHED_OK, CampaignLock, atomic_write_json, clear_run_dir, read_result  # noqa: F401
 
@@ -218,7 +219,7 @@ class Evaluator:
             packing = packings.get(s)
             params, run_id, version = self._ids(p, s, packing["run_id"] if packing else None)
             run_dir = runs_dir / run_id
-            done = read_result(run_dir)
+            done = _rechecked(run_dir, read_result(run_dir))
             if done is not None and (done["status"] in FINISHED_OK or not self.retry_failed):
                 results[i] = done
                 prog.done += 1
@@ -248,7 +249,7 @@ class Evaluator:
         todo: list[tuple[int, Task]] = []
         for s in seeds:
             spec, pid, version = prepare_run(cfg, {}, s, self.fidelity, phase="pack")
-            done = read_result(home / pid)
+            done = _rechecked(home / pid, read_result(home / pid))
             if done is not None and (done["status"] == "ok" or not self.retry_failed):
                 out[s] = done
                 continue
@@ -287,6 +288,25 @@ class Evaluator:
                 self._report(prog, data)
         finally:
             ex.close()
+
+
+def _rechecked(run_dir: Path, done: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A stored run about to be reused, checked again against this version's blow-up rules
+    (``runner.stored_instability``): one recorded ok (or standing) whose log shows a blow-up
+    is recorded ``unstable`` in its own folder, so it counts as failed and ``--retry-failed``
+    redoes it."""
+    if done is None or done.get("status") not in FINISHED_OK:
+        return done
+    why = stored_instability(run_dir / LOG_NAME)
+    if why is None:
+        return done
+    angle = done.get("angle_deg")
+    was = f"recorded {done['status']}" + (f" at {angle:.2f} deg" if isinstance(angle, (int, float)) else "")
+    done = {**done, "status": "unstable", "angle_deg": None,
+            "reason": f"{why} (found when the run was reused: strawcal "
+                      f"{done.get('strawcal_version', '?')} had {was}; log: {run_dir / LOG_NAME})"}
+    atomic_write_json(run_dir / RESULT_NAME, done)
+    return done
 
 
 def _failed_by_packing(run_dir: Path, run_id: str, params: dict[str, float], seed: int,

@@ -124,13 +124,17 @@ def _match(config: Config, fidelity: str, home: Path, version: str, key: str,
     straw = config.straw
     record = home / RECORD_NAME
     known = _read_record(record)
+    say = log or (lambda _msg: None)
     if known is not None:
-        return with_density(config, fidelity, known.particle_density_kg_m3), known
+        blown = _blown_fill(home, len(known.steps))
+        if blown is None:
+            return with_density(config, fidelity, known.particle_density_kg_m3), known
+        say(f"the cached density match in {home} rests on a fill that blew up ({blown}); matching again")
+        record.unlink()
     target = straw.bulk_density_kg_m3
     tol = config.campaign.density_tolerance_percent
     rho = target / TYPICAL_SOLID_FRACTION
     steps: list[dict] = []
-    say = log or (lambda _msg: None)
     say(f"matching the particle density to the measured bulk density {target:g} kg/m3 at fidelity "
         f"{fidelity} (fill-only runs of {len(CALIBRATION_SEEDS)} seeds; cached in {home})")
 
@@ -172,6 +176,19 @@ def _match(config: Config, fidelity: str, home: Path, version: str, key: str,
         f"{len(steps)} steps at fidelity {fidelity} (last: {steps[-1]['bulk_density_kg_m3']:.2f} kg/m3); "
         f"the fills are in {home}. Raise campaign.density_tolerance_percent or use "
         "material.straw.density_mode = 'particle'.")
+
+
+def _blown_fill(home: Path, n_steps: int) -> str | None:
+    """Where a cached match's fill-only runs show a blow-up by this version's rules (matches
+    cached before strawcal counted lost spheres averaged such fills in), or None."""
+    from .runner import LOG_NAME, stored_instability
+
+    for step in range(1, n_steps + 1):
+        for seed in CALIBRATION_SEEDS:
+            folder = home / f"step{step}_seed{seed}"
+            if (why := stored_instability(folder / LOG_NAME)) is not None:
+                return f"{folder.name}: {why}"
+    return None
 
 
 def default_cache_dir() -> Path:

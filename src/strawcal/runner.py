@@ -171,6 +171,17 @@ def _instability(text: str, phases: dict[str, dict[str, str]], log_text: str | N
     return None
 
 
+def stored_instability(log_path: str | Path) -> str | None:
+    """The blow-up that a stored run's log shows by this version's rules, or None (none, or no
+    log to read). Runs stored before strawcal counted lost spheres were recorded ok with an
+    angle measured on what was left; a campaign that reuses a run asks this first."""
+    try:
+        text = Path(log_path).read_text(errors="replace")
+    except OSError:
+        return None
+    return _instability(text, parse_log(text)[0], text)
+
+
 def tail(path: Path, n: int = 20) -> str:
     try:
         return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
