@@ -18,10 +18,15 @@ probes). Runs stored before result.json recorded its inputs are compared by thei
 A run recorded ok whose log shows a blow-up by today's rules (``strawcal.runner.stored_instability``:
 stored before strawcal counted lost spheres) counts as unstable here, and is listed at the end;
 the store itself is not changed (a campaign that reuses the run records it so).
-Usage:
+Several folders are read as one store. Where runs of one fidelity and parameter point
+simulated different inputs (a ``--set`` probe beside the plain runs), each such group's
+heaps are compared with those of the group closest to the config (fewest differences, then
+most runs): the difference of the mean angles with its Welch 95 % CI
+(``scipy.stats.ttest_ind(equal_var=False)``), for example a timestep probe against the
+default step. Usage:
 
-    python benchmarks/stored_runs.py runs/wheat_straw_standard [--config F] [--fidelity standard]
-        [--min-runs 2]
+    python benchmarks/stored_runs.py runs/wheat_straw_standard [MORE_FOLDERS ...] [--config F]
+        [--fidelity standard] [--min-runs 2]
 """
 
 import argparse
@@ -31,27 +36,32 @@ import statistics
 from collections import defaultdict
 from pathlib import Path
 
+from scipy import stats
+
 from strawcal.config import load_config
 from strawcal.deck import run_inputs
 from strawcal.errors import StrawcalError
 from strawcal.geometric import wall_flanks
 from strawcal.runner import LOG_NAME, stored_instability
 from strawcal.store import FINISHED_OK, json_safe
-from strawcal.verdict import equivalence_verdict, partly_standing, verdict_of_runs
+from strawcal.verdict import equivalence_verdict, heap_angles, partly_standing, verdict_of_runs
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("campaign", type=Path)
+    ap.add_argument("campaign", type=Path, nargs="+", help="campaign folders or folders of simulate outputs")
     ap.add_argument("--config", default=None, help="the campaign's config (default: the embedded one)")
     ap.add_argument("--fidelity", default=None, help="only this fidelity")
     ap.add_argument("--min-runs", type=int, default=1, help="only points with at least this many runs")
     a = ap.parse_args()
     cfg = load_config(a.config)
-    files = sorted(a.campaign.glob("runs/*/result.json")) + sorted(a.campaign.glob("*/result.json"))
-    if not files:
-        ap.error(f"no runs in {a.campaign}: give a campaign folder (runs/*/result.json) "
-                 "or a folder of `strawcal simulate --out` folders (*/result.json)")
+    files = []
+    for folder in a.campaign:
+        found = sorted(folder.glob("runs/*/result.json")) + sorted(folder.glob("*/result.json"))
+        if not found:
+            ap.error(f"no runs in {folder}: give a campaign folder (runs/*/result.json) "
+                     "or a folder of `strawcal simulate --out` folders (*/result.json)")
+        files += found
     groups: dict[tuple, list[dict]] = defaultdict(list)
     blown: list[tuple[Path, str]] = []
     for f in files:
@@ -91,8 +101,39 @@ def main() -> None:
             if len(angles) >= 2:
                 print("  with them in the mean, for comparison: "
                       + equivalence_verdict(angles, cfg.target(), tol).sentence())
+    for line in _compared(groups, defaults, a.min_runs):
+        print(line)
     for run_dir, why in blown:
         print(f"recorded ok but blew up, counted unstable above: {run_dir}: {why}")
+
+
+def _compared(groups: dict[tuple, list[dict]], defaults: dict, min_runs: int) -> list[str]:
+    """Lines comparing, at each fidelity and point, every group of other inputs that has two
+    heaps or more with the group closest to the config: what differs, the shift of the mean
+    heap angle and its Welch 95 % CI."""
+    lines = []
+    at_point: dict[tuple, list[tuple[tuple, list[float]]]] = defaultdict(list)
+    for (fid, point, differences), runs in groups.items():
+        if len(runs) >= min_runs and len(angles := heap_angles(runs)) >= 2:
+            at_point[(fid, point)].append((differences, angles))
+    for (fid, point), found in sorted(at_point.items()):
+        if len(found) < 2:
+            continue
+        ref_diffs, ref = min(found, key=lambda g: (len(g[0]), -len(g[1])))
+        where = ", ".join(f"{k}={v:g}" for k, v in point if defaults.get(k) != v) or "the defaults"
+        lines.append(f"{fid} at {where}, heaps against those with the fewest differences from the config "
+                     f"(n = {len(ref)}, {statistics.fmean(ref):.2f} deg):")
+        for differences, angles in found:
+            if differences == ref_diffs:
+                continue
+            other = ", ".join(d for d in differences if d not in ref_diffs) or "no other input"
+            instead = [d for d in ref_diffs if d not in differences]
+            test = stats.ttest_ind(angles, ref, equal_var=False)
+            ci = test.confidence_interval(0.95)
+            lines.append(f"  {other}{' instead of ' + ', '.join(instead) if instead else ''}: "
+                         f"{statistics.fmean(angles) - statistics.fmean(ref):+.2f} deg (n = {len(angles)}, "
+                         f"Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)")
+    return lines
 
 
 def _differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:

@@ -246,3 +246,45 @@ def test_stored_runs_counts_standing_columns_in_a_folder_of_simulate_outputs(tmp
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_stored_runs_compares_a_probe_with_the_plain_runs_across_folders(tmp_path):
+    """Two folders read as one store: the timestep probe's heaps against the plain runs',
+    the shift of the mean with its Welch interval (checked against the formula)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from scipy import stats
+
+    from strawcal.config import load_config
+    from strawcal.deck import run_inputs
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "stored_runs.py"
+    plain = load_config(overrides={"material.straw.density_mode": "particle", "material.straw.density_kg_m3": 118.34})
+    probe = load_config(overrides={"material.straw.density_mode": "particle", "material.straw.density_kg_m3": 118.34,
+                                   "fidelity.standard.timestep_rayleigh_fraction": 0.25})
+    sets = {"dt025": (probe, (40.0, 42.0, 44.0)), "dt015": (plain, (35.0, 36.0, 37.0))}
+    for folder, (cfg, angles) in sets.items():
+        for seed, angle in enumerate(angles, 1):
+            (tmp_path / folder / f"seed{seed}").mkdir(parents=True)
+            (tmp_path / folder / f"seed{seed}" / "result.json").write_text(json.dumps(
+                {"fidelity": "standard", "parameters": {}, "status": "ok", "angle_deg": angle, "seed": seed,
+                 "inputs": run_inputs(cfg, "standard")}))
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "dt025"), str(tmp_path / "dt015")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "standard at the defaults, heaps against those with the fewest differences from the config " \
+           "(n = 3, 36.00 deg):" in r.stdout, r.stdout
+    va, vb = 4.0 / 3, 1.0 / 3  # the variances of the means
+    df = (va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 2)
+    half = stats.t.ppf(0.975, df) * (va + vb) ** 0.5
+    assert (f"  fidelity.timestep_rayleigh_fraction 0.25 (not 0.15): +6.00 deg (n = 3, "
+            f"Welch 95 % CI {6 - half:+.2f} to {6 + half:+.2f} deg)") in r.stdout, r.stdout
+    # one folder alone has nothing to compare with; a folder without runs is named
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "dt025")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and "Welch" not in r.stdout, r.stdout
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "dt025"), str(tmp_path / "none")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and f"no runs in {tmp_path / 'none'}" in r.stderr
