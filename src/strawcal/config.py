@@ -261,6 +261,7 @@ BUILTIN_FIDELITIES: dict[str, dict[str, Any]] = {
                   settle_max_s=0.25, rest_min_s=0.15, rest_max_s=0.6, rest_vrms_m_s=0.01,
                   check_interval_s=0.01, n_sectors=12, n_views=6, timeout_s=900),
     # standard is the paper's test: the cylinder filled to the brim, then struck off
+    # at 0.15 of the Rayleigh time: 0.3 and 0.25 blew up at the low restitutions (README)
     "standard": dict(cylinder_scale=1.0, length_scale=1.0, sphere_spacing_ratio=0.525,
                      fill_volume_fraction=0.15, fill_height_ratio=3.0, timestep_rayleigh_fraction=0.15,
                      settle_max_s=1.2, rest_min_s=0.3, rest_max_s=2.5, rest_vrms_m_s=0.005,
