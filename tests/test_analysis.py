@@ -187,6 +187,16 @@ def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):
     assert len(notes) == 1 and notes[0].startswith("G: centre 0.01 ->")
 
 
+def test_ccd_axial_points_stay_above_the_restitution_liggghts_refuses(config):
+    from strawcal.stages.ccd import feasible_region
+    from strawcal.space import ParameterSpace
+
+    region, notes = feasible_region(config, {"A": {"center": 0.06, "half_range": 0.04}}, 1.68179)
+    axial_low = region["A"]["center"] - 1.68179 * region["A"]["half_range"]
+    assert axial_low > 0.05 and notes[0].startswith("A: centre 0.06 ->")
+    ParameterSpace.validate_point(config.space, {"A": axial_low})  # LIGGGHTS takes it
+
+
 def test_ccd_warns_when_noise_dominates(config, paper, tmp_path):
     d = pd.read_csv(paper / "table10_ccd.csv")
     d["angle"] = 42 + np.random.default_rng(1).normal(0, 3, len(d))

@@ -55,8 +55,19 @@ def test_out_of_range_parameter_via_cli(tmp_path):
     r = CliRunner().invoke(main, ["simulate", "--set", "restitution_straw_straw=1.5",
                                   "--out", str(tmp_path / "x")])
     assert r.exit_code == 2
-    assert "restitution_straw_straw = 1.5 is outside the admissible range [0.0, 1.0]" in r.output
+    assert "restitution_straw_straw = 1.5 is outside the admissible range (0.05, 1.0]" in r.output
     assert "Traceback" not in r.output
+
+
+def test_a_restitution_liggghts_refuses_is_refused_before_any_run(tmp_path):
+    # LIGGGHTS stops with "0.05 < coefficientRestitution <= 1 required"
+    for value in ("0", "0.05"):
+        r = CliRunner().invoke(main, ["simulate", "--set", f"A={value}", "--fidelity", "tiny",
+                                      "--out", str(tmp_path / "x")])
+        assert r.exit_code == 2, r.output
+        assert f"restitution_straw_straw = {value} is outside the admissible range (0.05, 1.0]" \
+            in r.output
+        assert not (tmp_path / "x").exists()
 
 
 def test_unknown_parameter_via_cli(tmp_path):

@@ -422,8 +422,8 @@ def _parse_space(table: Any) -> tuple[ParameterSpace, frozenset[str]]:
         if code != expected:
             raise ConfigError(f"parameters.{name}.code = {code!r}, but {name} is factor {expected!r} "
                               "(Table 5 of the paper). Use that code.")
-        lo_hi = ParameterSpace.KNOWN[name][2]
-        vals = {k: _check_value(f"parameters.{name}.{k}", spec[k], _num(*lo_hi))
+        lo, hi, lo_excluded = ParameterSpace.admissible(name)
+        vals = {k: _check_value(f"parameters.{name}.{k}", spec[k], _num(lo, hi, lo_open=lo_excluded))
                 for k in ("low", "high", "default")}
         if vals["low"] < vals["high"] and not vals["low"] <= vals["default"] <= vals["high"]:
             raise ConfigError(f"parameters.{name}.default = {vals['default']:g} lies outside its design "

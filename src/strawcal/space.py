@@ -55,15 +55,31 @@ class ParameterSpace:
     factors: tuple[Factor, ...]
 
     # name -> (code, unit, physically admissible (lo, hi)); the design range must lie inside.
+    # LIGGGHTS refuses a restitution of 0.05 or less ("0.05 < coefficientRestitution <= 1
+    # required", global_properties.cpp), so those lows are excluded (LOW_EXCLUDED).
     KNOWN = {
-        "restitution_straw_straw": ("A", "", (0.0, 1.0)),
+        "restitution_straw_straw": ("A", "", (0.05, 1.0)),
         "static_friction_straw_straw": ("B", "", (0.0, 5.0)),
         "rolling_friction_straw_straw": ("C", "", (0.0, 5.0)),
-        "restitution_straw_steel": ("D", "", (0.0, 1.0)),
+        "restitution_straw_steel": ("D", "", (0.05, 1.0)),
         "static_friction_straw_steel": ("E", "", (0.0, 5.0)),
         "rolling_friction_straw_steel": ("F", "", (0.0, 5.0)),
         "jkr_surface_energy": ("G", "J/m2", (0.0, 10.0)),
     }
+    LOW_EXCLUDED = frozenset({"restitution_straw_straw", "restitution_straw_steel"})
+
+    @classmethod
+    def admissible(cls, name: str) -> tuple[float, float, bool]:
+        """A factor's physically admissible ``(lo, hi, lo_excluded)``."""
+        lo, hi = cls.KNOWN[name][2]
+        return lo, hi, name in cls.LOW_EXCLUDED
+
+    @classmethod
+    def admissible_text(cls, name: str) -> str:
+        """``[0.0, 5.0]`` or ``(0.05, 1.0]``, with the unit."""
+        lo, hi, excluded = cls.admissible(name)
+        unit = cls.KNOWN[name][1]
+        return f"{'(' if excluded else '['}{lo}, {hi}]{' ' + unit if unit else ''}"
 
     @property
     def names(self) -> list[str]:
@@ -123,10 +139,10 @@ class ParameterSpace:
             f = self.factor(name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ConfigError(f"{f.name} = {v!r} is not a finite number; give a plain number.")
-            lo, hi = self.KNOWN[f.name][2]
-            if not lo <= v <= hi:
-                raise ConfigError(f"{f.name} = {v!r} is outside the admissible range [{lo}, {hi}]"
-                                  f"{' ' + f.unit if f.unit else ''}. Use a value inside it.")
+            lo, hi, lo_excluded = self.admissible(f.name)
+            if not (lo < v if lo_excluded else lo <= v) or not v <= hi:
+                raise ConfigError(f"{f.name} = {v!r} is outside the admissible range "
+                                  f"{self.admissible_text(f.name)}. Use a value inside it.")
             if not allow_outside and not f.low <= v <= f.high:
                 raise ConfigError(f"{f.name} = {v!r} is outside its design range "
                                   f"[{f.low}, {f.high}]. Widen the range in the config.")

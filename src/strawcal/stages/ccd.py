@@ -45,7 +45,9 @@ def feasible_region(config: Config, region: dict[str, dict[str, float]],
     out, notes = {}, []
     for code, r in region.items():
         f = config.space.factor(code)
-        lo, hi = ParameterSpace.KNOWN[f.name][2]
+        lo, hi, lo_excluded = ParameterSpace.admissible(f.name)
+        if lo_excluded:  # an axial point on it would be refused: keep 1 % of the span off it
+            lo += 0.01 * (hi - lo)
         c, h = r["center"], r["half_range"]
         if 2 * alpha * h > hi - lo:
             h = (hi - lo) / (2 * alpha)
