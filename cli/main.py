@@ -289,13 +289,22 @@ def measure(opts):
     if overlay and len(images) > 1 and not Path(overlay).is_dir():
         raise InputError(f"--overlay {overlay}: with {len(images)} images give an existing folder "
                          "(one overlay PNG per image is written there)")
+    _refuse_repeated_photos(images, overlay)
     roi, band = _roi(opts["roi"]), _band(opts["band"])
-    results = []
-    for image in images:
+    measured = []
+    for image in images:  # every photo is measured before any overlay is written
         img = read_image(image)
-        res = extract_profile(img, roi=roi, method=opts["method"], polarity=opts["polarity"],
-                              band=band, base_row=opts["base_row"], mm_per_px=opts["mm_per_px"],
-                              reference_mm=opts["reference_mm"])
+        try:
+            res = extract_profile(img, roi=roi, method=opts["method"], polarity=opts["polarity"],
+                                  band=band, base_row=opts["base_row"], mm_per_px=opts["mm_per_px"],
+                                  reference_mm=opts["reference_mm"])
+        except StrawcalError as e:
+            if len(images) == 1:
+                raise
+            raise type(e)(f"{image}: {e}") from None
+        measured.append((image, img, res))
+    results = []
+    for image, img, res in measured:
         out_png = None
         if overlay:
             out_png = Path(overlay) / f"{Path(image).stem}_overlay.png" if len(images) > 1 else Path(overlay)
@@ -321,6 +330,29 @@ def measure(opts):
                    f"95 % CI {target['ci95_deg'][0]:.2f}-{target['ci95_deg'][1]:.2f} deg); in the config: "
                    f"target_angle_deg = {target['mean_deg']:.2f}, target_sd_deg = {target['sd_deg']:.2f}, "
                    f"target_n = {target['n']}")
+
+
+def _refuse_repeated_photos(images, overlay):
+    """One photo per repetition: the same file twice (by path or by content) would count one
+    repetition twice and shrink the target's sd; two images with one name would write one
+    overlay over the other."""
+    import hashlib
+
+    seen, stems = {}, {}
+    for image in images:
+        p = Path(image)
+        if not p.is_file():
+            continue  # read_image names it
+        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        if digest in seen:
+            raise InputError(f"{image} is the same photo as {seen[digest]}: give one photo per "
+                             "repetition of the physical test, each once")
+        seen[digest] = image
+        if overlay and len(images) > 1:
+            if p.stem in stems:
+                raise InputError(f"--overlay: {image} and {stems[p.stem]} would both write "
+                                 f"{p.stem}_overlay.png; rename one of them")
+            stems[p.stem] = image
 
 
 # --------------------------------------------------------------------------- stages

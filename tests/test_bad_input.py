@@ -45,6 +45,10 @@ def files(tmp_path_factory):
         half = int((row - 40) * 1.2)
         pile[row, 100 - half:100 + half] = 40
     cv2.imwrite(str(d / "pile.png"), pile)
+    shutil.copy(d / "pile.png", d / "pile_copy.png")
+    (d / "other").mkdir()
+    cv2.imwrite(str(d / "other" / "pile.png"), pile[:, ::-1].copy() // 2 + 20)
+    cv2.imwrite(str(d / "uniform.png"), np.full((120, 200), 200, np.uint8))
     (d / "emptydir").mkdir()
     (d / "corrupt").mkdir()
     (d / "corrupt" / "summary.json").write_text("{not json")
@@ -75,6 +79,11 @@ CASES = [
     (["measure", "{d}/pile.png", "--roi", "1,2"], 2, "four whole numbers"),
     (["measure", "{d}/pile.png", "--band", "x"], 2, "two fractions"),
     (["measure", "{d}/pile.png", "--mm-per-px", "1", "--reference-mm", "9"], 2, "not both"),
+    (["measure", "{d}/pile.png", "--mm-per-px", "nan"], 2, "--mm-per-px nan must be a positive finite"),
+    (["measure", "{d}/pile.png", "{d}/pile_copy.png"], 2, "pile_copy.png is the same photo as"),
+    (["measure", "{d}/pile.png", "{d}/uniform.png"], 4, "uniform.png: the image is (nearly) uniform"),
+    (["measure", "{d}/pile.png", "{d}/other/pile.png", "--overlay", "{d}/emptydir"], 2,
+     "would both write pile_overlay.png"),
     (["run-pb", "--responses", "{d}/misnamed.csv", "--out", "{d}/out1"], 2,
      "column 'jkr_surface_enrgy' matches no factor (did you mean 'jkr_surface_energy'?)"),
     (["run-pb", "--responses", "{d}/repeated.csv", "--out", "{d}/out2"], 2,
@@ -175,6 +184,7 @@ def test_bad_input_gives_a_message_and_an_exit_code(files, args, code, fragment,
     # nothing is left behind: no stage folder, no empty .failed one, no campaign folder
     left = [p.name for p in files.iterdir() if re.fullmatch(r"\.?(out\w+|c\d+)(\.failed|\.partial)?", p.name)]
     assert not left and not any(tmp_path.iterdir()), (left, list(tmp_path.iterdir()))
+    assert not any((files / "emptydir").iterdir())  # nor an overlay
 
 
 def test_a_config_holds_only_what_it_changes_and_config_prints_the_resolved_one(tmp_path):

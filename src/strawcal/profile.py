@@ -170,12 +170,11 @@ def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = 
                                "profile extractor needs at least 16x16 px; use a larger image or --roi")
     if int(gray.max()) - int(gray.min()) < 10:
         raise MeasurementError("the image is (nearly) uniform: there is no pile to measure")
+    for option, value in (("--reference-mm", reference_mm), ("--mm-per-px", mm_per_px)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{option} {value} must be a positive finite number")
     if reference_mm is not None:
-        if reference_mm <= 0:
-            raise InputError(f"--reference-mm {reference_mm} must be positive")
         mm_per_px = reference_mm / gray.shape[1]
-    if mm_per_px is not None and mm_per_px <= 0:
-        raise InputError(f"--mm-per-px {mm_per_px} must be positive")
 
     blur = cv2.GaussianBlur(gray, (5, 5), 0)
     if method == "otsu":
