@@ -36,6 +36,7 @@ def files(tmp_path_factory):
     (d / "base_num.toml").write_text("base = 5\n")
     (d / "notamodel.pt").write_text("not a torch file")
     (d / "text.csv").write_text("C,E,G\na,b,c\n")
+    (d / "twice.csv").write_text("C,E,G,rolling_friction_straw_straw\n0.2,0.5,0.03,0.2\n")
     (d / "fr.csv").write_text("angle_deg,pair,type\n80,straw-straw,static\n")  # tan 80 = 5.7 > 0.62
     (d / "part.toml").write_text("[campaign]\nname = \"part\"\n")
     import cv2
@@ -130,6 +131,13 @@ CASES = [
     (["predict", "{d}/p/model.pt", "--csv", "{d}/text.csv"], 2, "line 2 holds a value that is not a finite number"),
     (["predict", "{d}/p/model.pt", "Q=1", "C=1", "E=1", "G=1"], 2, "'Q' is not an input of this model"),
     (["predict", "{d}/p/model.pt", "C=x", "E=1", "G=1"], 2, "every input must be a finite number"),
+    (["predict", "{d}/p/model.pt", "C=0.2", "E=0.5", "G=0.03", "G=0.04"], 2,
+     "jkr_surface_energy is already given (0.03)"),
+    (["predict", "{d}/p/model.pt", "--csv", "{d}/twice.csv"], 2, "is given twice, as C and by its name"),
+    (["simulate", "--set", "G=0.03", "--set", "jkr_surface_energy=0.04"], 2,
+     "jkr_surface_energy is already set (--set G=0.03)"),
+    (["simulate", "--set", "campaign.seed=1", "--set", "campaign.seed=2"], 2, "campaign.seed is already set"),
+    (["verify", "--at", "G=0.05", "--at", "G=0.06"], 2, "--at G=0.06: jkr_surface_energy is already set"),
     (["verify", "--from", "{d}/emptydir", "--name", "{d}/c3"], 2, "results not found"),
     (["verify", "--from", "{d}/oldschema", "--name", "{d}/c4"], 2, "written by another strawcal version"),
     (["verify", "--responses", "x.csv"], 2, "No such option '--responses'"),

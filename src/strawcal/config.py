@@ -672,13 +672,20 @@ def split_sets(values: tuple[str, ...] | list[str],
     """Split ``--set NAME=VALUE`` items (or another option's) into contact parameters (by name
     or code) and dotted config keys; anything else is an error with a suggestion."""
     params, overrides = {}, {}
-    known = set(ParameterSpace.KNOWN) | {c for c, _, _ in ParameterSpace.KNOWN.values()}
+    name_of = {c: n for n, (c, _, _) in ParameterSpace.KNOWN.items()} | {n: n for n in ParameterSpace.KNOWN}
+    known = set(name_of)
+    given: dict[str, str] = {}  # one value per parameter or key: a repeated one is refused
     for item in values:
         if "=" not in item:
             raise ConfigError(f"{option} {item!r} must look like NAME=VALUE, e.g. {option} G=0.03")
         key, raw = item.split("=", 1)
         key = key.strip()
         value = parse_value(raw.strip())
+        same = name_of.get(key, key)
+        if same in given:
+            raise ConfigError(f"{option} {item}: {same} is already set ({option} {given[same]}); "
+                              "give each once")
+        given[same] = item
         if key in known:
             params[key] = value
         elif "." in key:

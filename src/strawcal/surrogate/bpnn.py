@@ -149,6 +149,10 @@ def predict_points(model: TrainedBP, *, assignments: list[str] = (),
             df = pd.read_csv(csv_path)
         except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
             raise InputError(f"--csv {csv_path}: not a readable CSV ({exc})") from None
+        both = [n for n in model.names if n in df.columns and code_of.get(n) in df.columns]
+        if both:
+            raise InputError(f"{csv_path}: {both[0]} is given twice, as {code_of[both[0]]} and by "
+                             "its name; keep one of the two columns")
         df = df.rename(columns={code_of[n]: n for n in model.names if code_of.get(n) in df.columns})
         missing = [n for n in model.names if n not in df.columns]
         if missing:
@@ -174,6 +178,9 @@ def predict_points(model: TrainedBP, *, assignments: list[str] = (),
             if name is None:
                 raise InputError(f"{k!r} is not an input of this model; its inputs are "
                                  + ", ".join(f"{code_of.get(n, n)}={n}" for n in model.names))
+            if name in vals:
+                raise InputError(f"{item!r}: {name} is already given ({vals[name]!r}); give each "
+                                 "input once")
             vals[name] = parse_value(v)
         missing = [n for n in model.names if n not in vals]
         if missing:
