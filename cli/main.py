@@ -837,7 +837,8 @@ def lab(opts):
         click.echo(json.dumps([asdict(s) for s in sums], indent=2))
     for s in sums:
         unit = f" {s.unit}" if s.unit else ""
-        msg = f"{s.quantity}: {s.mean:.4g}{unit} +- {s.sd:.3g} (n = {s.n})"
+        msg = (f"{s.quantity}: {s.mean:.4g}{unit} +- {s.sd:.3g} (n = {s.n})" if s.sd is not None
+               else f"{s.quantity}: {s.mean:.4g}{unit} (n = 1: no sd from a single trial)")
         if s.outliers:
             msg += ("; left out as outliers (" + s.rule + "): "
                     + ", ".join(f"line {o['line']} = {o['value']:g}" for o in s.outliers)

@@ -37,7 +37,11 @@ def test_raw_masses_friction_and_restitution_by_hand(tmp_path):
     (m,) = analyse(_csv(tmp_path, "w.csv", "W1_g,W2_g,W3_g\n10,14,13.5\n10,15,14.4\n"))
     assert m.values == pytest.approx([12.5, 12.0])  # (14-13.5)/(14-10)*100, (15-14.4)/5*100
     (b,) = analyse(_csv(tmp_path, "b.csv", "m1_kg,m2_kg,V_l\n1.5,1.0,10\n"))
-    assert b.mean == pytest.approx(50.0)
+    assert b.mean == pytest.approx(50.0) and b.n == 1 and b.sd is None  # one trial has no sd
+    r = CliRunner().invoke(main, ["lab", str(tmp_path / "b.csv")])
+    assert r.exit_code == 0 and "50 kg/m3 (n = 1: no sd from a single trial)" in r.output, r.output
+    r = CliRunner().invoke(main, ["lab", str(tmp_path / "b.csv"), "--json"])
+    assert json.loads(r.stdout)[0]["sd"] is None  # the sentence goes to stderr
     fr = analyse(_csv(tmp_path, "f.csv", "angle_deg,pair,type\n45,straw-steel,static\n30,straw-straw,static\n"
                                          "10,straw-straw,rolling\n"))
     got = {s.quantity: s.mean for s in fr}

@@ -41,7 +41,7 @@ class Summary:
     quantity: str
     unit: str
     mean: float
-    sd: float
+    sd: float | None  # None for a single trial: one value has no spread to state
     n: int
     mean_all: float
     outliers: list[dict] = field(default_factory=list)
@@ -61,7 +61,7 @@ def screen(values: np.ndarray, quantity: str, unit: str, rows: list[int]) -> Sum
     kept = v[keep]
     out = [{"line": rows[i], "value": float(v[i]), "modified_z": float(z[i])}
            for i in np.flatnonzero(~keep)]
-    return Summary(quantity, unit, float(kept.mean()), float(kept.std(ddof=1)) if kept.size > 1 else 0.0,
+    return Summary(quantity, unit, float(kept.mean()), float(kept.std(ddof=1)) if kept.size > 1 else None,
                    int(kept.size), float(v.mean()), out, [float(x) for x in v])
 
 
