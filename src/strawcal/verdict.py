@@ -78,14 +78,16 @@ class Target:
 
 
 def resolve_target(default: float, given: float | None) -> float:
-    """``given`` (a --target) or the config's ``default``; an error unless it is a finite angle.
+    """``given`` (a --target) or the config's ``default``; an error unless it is an angle of
+    repose in [1, 89] degrees, the rule of ``campaign.target_angle_deg``.
 
     >>> resolve_target(42.3, None), resolve_target(42.3, 40)
     (42.3, 40.0)
     """
     t = default if given is None else given
-    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t):
-        raise AnalysisError(f"--target {t!r} must be a finite angle in degrees, e.g. 42.3")
+    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or not 1 <= t <= 89:
+        raise AnalysisError(f"--target {t!r} must be an angle of repose in degrees, from 1 to 89 "
+                            "(e.g. 42.3)")
     return float(t)
 
 
