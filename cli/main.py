@@ -910,13 +910,13 @@ def materials_show(opts):
 @command
 def materials_add(opts):
     """Store a campaign's verified parameter set with its provenance."""
-    from strawcal.materials import MaterialDB
+    from strawcal.materials import MaterialDB, campaign_calibration
 
     cfg, _ = load(opts)
+    calibration = campaign_calibration(opts["campaign_dir"], opts["name"], cfg, stage=opts["stage"])
     mdb = MaterialDB(opts["db"])
-    name = opts["name"]
-    set_id = mdb.add_from_campaign(opts["campaign_dir"], name, cfg, stage=opts["stage"])
-    click.echo(f"added parameter set {set_id} to {name or cfg.campaign.name} in {mdb.path}")
+    set_id = mdb.add_calibration(calibration)
+    click.echo(f"added parameter set {set_id} to {calibration['material']} in {mdb.path}")
 
 
 @materials.command("export")

@@ -188,8 +188,8 @@ def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):
 
 
 def test_ccd_axial_points_stay_above_the_restitution_liggghts_refuses(config):
-    from strawcal.stages.ccd import feasible_region
     from strawcal.space import ParameterSpace
+    from strawcal.stages.ccd import feasible_region
 
     region, notes = feasible_region(config, {"A": {"center": 0.06, "half_range": 0.04}}, 1.68179)
     axial_low = region["A"]["center"] - 1.68179 * region["A"]["half_range"]

@@ -176,6 +176,8 @@ CASES = [
     (["materials", "show", "wheat_straw", "--db", "{d}/none.sqlite"], 2, "no material database"),
     (["materials", "add", "--from-campaign", "{d}/camp_broken", "--db", "{d}/m.sqlite"], 2,
      "cannot be read as a summary"),
+    (["materials", "add", "--from-campaign", "{d}/emptydir", "--db", "{d}/m2.sqlite"], 2,
+     "has no verification"),
 ]
 
 
@@ -195,6 +197,7 @@ def test_bad_input_gives_a_message_and_an_exit_code(files, args, code, fragment,
     left = [p.name for p in files.iterdir() if re.fullmatch(r"\.?(out\w+|c\d+)(\.failed|\.partial)?", p.name)]
     assert not left and not any(tmp_path.iterdir()), (left, list(tmp_path.iterdir()))
     assert not any((files / "emptydir").iterdir())  # nor an overlay
+    assert not list(files.glob("*.sqlite"))  # nor a new material database
 
 
 def test_a_config_holds_only_what_it_changes_and_config_prints_the_resolved_one(tmp_path):

@@ -129,6 +129,52 @@ def _runs_at(store: Path, parameters: dict[str, float], fidelity: str | None) ->
     return found
 
 
+def campaign_calibration(campaign_dir: str | Path, name: str | None = None,
+                         config: Config | None = None, stage: str | None = None) -> dict[str, Any]:
+    """What ``strawcal materials add`` stores of a campaign: the material name, the calibrated
+    parameters and their provenance, read and checked before any database is opened (a refused
+    campaign leaves no new database behind)."""
+    d = Path(campaign_dir)
+    v = campaign_verification(d, stage)
+    if v["mean_angle_deg"] is None:
+        raise InputError(f"{v['folder']}: no verification run gave an angle; nothing to store")
+    if set_label(v["verdict"]) != "calibrated":
+        ci = f", 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg" if v["ci95_deg"] else ""
+        raise InputError(f"{v['folder']}: the verification {v['verdict']} this parameter set "
+                         f"({v['mean_angle_deg']:.2f} deg over {v['n_ok']} seeds{ci}, target "
+                         f"{v['target_angle_deg']:g} deg): a candidate that misses its target is not a "
+                         "calibration, so it is not stored. Calibrate further (or widen the ranges) "
+                         "and verify again.")
+    result_file = Path(v["run_dirs"][0]) / "result.json" if v["run_dirs"] else None
+    try:
+        run = json.loads(result_file.read_text()) if result_file and result_file.is_file() else {}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{result_file} cannot be read ({exc}); rerun the verification") from None
+    params = run.get("parameters") or v["parameters"]
+    config = config or load_config()
+    material = name or config.campaign.name
+    prov = {"campaign": str(d.resolve()), "stage": v["stage"], "fidelity": run.get("fidelity"),
+            "angle_method": run.get("angle_method"), "target_angle_deg": v["target_angle_deg"],
+            "verified_mean_deg": v["mean_angle_deg"], "verified_sd_deg": v["sd_angle_deg"],
+            "relative_error_percent": v["relative_error_percent"], "n_seeds": v["n_ok"],
+            "verdict": v["verdict"], "ci95_deg": v["ci95_deg"], "tolerance_deg": v["tolerance_deg"],
+            "parameter_intervals": v["parameter_intervals"],
+            "liggghts_version": run.get("liggghts_version"), "model": v["model"],
+            "conversion": (run.get("cohesion") or {}).get("text", CONVERSION_TEXT),
+            "cohesion_similarity_scale": (run.get("cohesion") or {}).get("similarity_scale"),
+            # a calibrated set belongs to the particle density it was calibrated with
+            "density_mode": run.get("density_mode"),
+            "particle_density_kg_m3": run.get("particle_density_kg_m3"),
+            "bulk_density_kg_m3": run.get("bulk_density_kg_m3"),
+            # and to its particle model (shape, curvature, classes: result.json's inputs;
+            # None for runs from before they were recorded)
+            "particles": (run.get("inputs") or {}).get("particles"),
+            "date": _now()}
+
+    return {"material": material, "parameters": params, "provenance": prov, "config": config,
+            "campaign": d.name}
+
+
 class MaterialDB:
     """A thin, transactional wrapper around the SQLite file."""
 
@@ -219,47 +265,17 @@ class MaterialDB:
                           config: Config | None = None, stage: str | None = None) -> int:
         """Store a campaign's calibrated parameter set (creating the material if needed), from
         the verification of ``stage`` (verify, bo or mfbo; default: the one the campaign has)."""
-        d = Path(campaign_dir)
-        v = campaign_verification(d, stage)
-        if v["mean_angle_deg"] is None:
-            raise InputError(f"{v['folder']}: no verification run gave an angle; nothing to store")
-        if set_label(v["verdict"]) != "calibrated":
-            ci = f", 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg" if v["ci95_deg"] else ""
-            raise InputError(f"{v['folder']}: the verification {v['verdict']} this parameter set "
-                             f"({v['mean_angle_deg']:.2f} deg over {v['n_ok']} seeds{ci}, target "
-                             f"{v['target_angle_deg']:g} deg): a candidate that misses its target is not a "
-                             "calibration, so it is not stored. Calibrate further (or widen the ranges) "
-                             "and verify again.")
-        result_file = Path(v["run_dirs"][0]) / "result.json" if v["run_dirs"] else None
-        try:
-            run = json.loads(result_file.read_text()) if result_file and result_file.is_file() else {}
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"{result_file} cannot be read ({exc}); rerun the verification") from None
-        params = run.get("parameters") or v["parameters"]
-        config = config or load_config()
-        material = name or config.campaign.name
-        prov = {"campaign": str(d.resolve()), "stage": v["stage"], "fidelity": run.get("fidelity"),
-                "angle_method": run.get("angle_method"), "target_angle_deg": v["target_angle_deg"],
-                "verified_mean_deg": v["mean_angle_deg"], "verified_sd_deg": v["sd_angle_deg"],
-                "relative_error_percent": v["relative_error_percent"], "n_seeds": v["n_ok"],
-                "verdict": v["verdict"], "ci95_deg": v["ci95_deg"], "tolerance_deg": v["tolerance_deg"],
-                "parameter_intervals": v["parameter_intervals"],
-                "liggghts_version": run.get("liggghts_version"), "model": v["model"],
-                "conversion": (run.get("cohesion") or {}).get("text", CONVERSION_TEXT),
-                "cohesion_similarity_scale": (run.get("cohesion") or {}).get("similarity_scale"),
-                # a calibrated set belongs to the particle density it was calibrated with
-                "density_mode": run.get("density_mode"),
-                "particle_density_kg_m3": run.get("particle_density_kg_m3"),
-                "bulk_density_kg_m3": run.get("bulk_density_kg_m3"),
-                # and to its particle model (shape, curvature, classes: result.json's inputs;
-                # None for runs from before they were recorded)
-                "particles": (run.get("inputs") or {}).get("particles"),
-                "date": _now()}
+        return self.add_calibration(campaign_calibration(campaign_dir, name, config, stage))
+
+    def add_calibration(self, calibration: dict[str, Any]) -> int:
+        """Store what :func:`campaign_calibration` read; returns the new set's id."""
+        material, params, prov = calibration["material"], calibration["parameters"], calibration["provenance"]
+        config, campaign = calibration["config"], calibration["campaign"]
 
         def tx(c):
             if not c.execute("SELECT 1 FROM materials WHERE name = ?", (material,)).fetchone():
                 c.execute("INSERT INTO materials VALUES (?, ?, ?, ?, ?)",
-                          (material, f"calibrated by strawcal campaign {d.name}", json.dumps({}),
+                          (material, f"calibrated by strawcal campaign {campaign}", json.dumps({}),
                            json.dumps(_properties(config)), _now()))
             cur = c.execute("INSERT INTO parameter_sets (material, parameters_json, provenance_json, "
                             "created) VALUES (?, ?, ?, ?)",
