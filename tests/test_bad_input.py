@@ -24,6 +24,7 @@ def files(tmp_path_factory):
     t6.assign(rolling_friction_straw_straw=t6["C"]).to_csv(d / "repeated.csv", index=False)
     (d / "header.csv").write_text("run,A,B,C,D,E,F,G,angle\n")
     t6.assign(A=t6["A"] * 2).to_csv(d / "beyond.csv", index=False)
+    t6.iloc[:6].to_csv(d / "short.csv", index=False)
     t6.assign(angle=[np.inf] + list(t6["angle"][1:])).to_csv(d / "inf.csv", index=False)
     (d / "binary.csv").write_bytes(bytes(range(256)) * 4)
     t10 = pd.read_csv(PAPER / "table10_ccd.csv")
@@ -92,6 +93,8 @@ CASES = [
     (["run-pb", "--responses", "{d}/header.csv", "--out", "{d}/out3"], 2, "has a header but no rows"),
     (["run-pb", "--responses", "{d}/binary.csv", "--out", "{d}/out4"], 2, ""),
     (["run-pb", "--responses", "{d}/inf.csv", "--coded", "--out", "{d}/out5"], 2, "the angle is infinite on line 2"),
+    (["run-pb", "--responses", "{d}/short.csv", "--coded", "--out", "{d}/out_short"], 5,
+     "needs at least 9 runs with an angle, but the data hold 6"),  # and leaves no out_short.failed
     (["run-pb", "--responses", "{d}/beyond.csv", "--coded", "--out", "{d}/out6"], 2, "lies outside +-1"),
     (["run-pb", "--responses", str(PAPER / "table6_pb.csv"), "--coded", "--alpha", "1.5", "--out", "{d}/out7"],
      2, "must lie in (0, 1)"),

@@ -102,15 +102,16 @@ def remove_empty(folders: list[Path]) -> None:
 
 
 @contextlib.contextmanager
-def staged_dir(out: Path):
+def staged_dir(out: Path, *, keep_failed: bool = True):
     """A stage's output folder, made whole or not at all.
 
     The stage writes into ``.<name>.partial`` beside ``out``; when it returns, that folder
     replaces ``out`` (two renames), so readers see the previous complete outputs or the
     new ones, never a mix. When it raises, the partial outputs become ``<name>.failed/``
     (its results.csv lists the runs and their reasons) and ``out`` is left as it was; a
-    stage that raises before writing anything leaves no ``.failed`` folder and keeps the
-    one of an earlier attempt.
+    stage that raises before writing anything, or with ``keep_failed=False`` (a replay, whose
+    outputs come from its input file alone), leaves no ``.failed`` folder and keeps the one
+    of an earlier attempt.
     A folder that holds anything a stage does not write is refused, never replaced.
 
     >>> import tempfile
@@ -143,11 +144,11 @@ def staged_dir(out: Path):
     try:
         yield tmp
     except BaseException:
-        if any(tmp.iterdir()):
+        if keep_failed and any(tmp.iterdir()):
             shutil.rmtree(failed, ignore_errors=True)
             tmp.rename(failed)
-        else:  # it failed before writing anything (bad input): nothing to keep; an earlier
-            tmp.rmdir()  # failed attempt stays, the folders made for this one go
+        else:  # nothing worth keeping (bad input): an earlier failed attempt stays, the
+            shutil.rmtree(tmp)  # folders made for this one go
             remove_empty(made)
         raise
     old = out.with_name(f".{out.name}.old")

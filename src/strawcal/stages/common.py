@@ -17,12 +17,19 @@ from ..store import atomic_write_text, staged_dir  # noqa: E402
 from ..verdict import partly_standing  # noqa: E402
 
 
-def atomic_stage(fn):
+def atomic_stage(fn=None, *, simulates: bool = True):
     """Run a stage ``fn(config, out_dir, ...)`` into a staged folder (``store.staged_dir``):
-    its outputs replace the previous ones only when it completes."""
+    its outputs replace the previous ones only when it completes. A failed stage keeps its
+    partial outputs in ``<name>.failed/`` only when it simulated: a replay (``responses=``)
+    or a stage that never simulates (``simulates=False``) derives them from its input files
+    alone, so a refused file leaves nothing behind."""
+    if fn is None:
+        return functools.partial(atomic_stage, simulates=simulates)
+
     @functools.wraps(fn)
     def wrapper(config, out_dir, *args, **kwargs):
-        with staged_dir(Path(out_dir)) as tmp:
+        keep = simulates and kwargs.get("responses") is None
+        with staged_dir(Path(out_dir), keep_failed=keep) as tmp:
             return fn(config, tmp, *args, **kwargs)
     return wrapper
 

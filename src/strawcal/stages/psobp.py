@@ -95,7 +95,7 @@ def invert(predict, lower: np.ndarray, upper: np.ndarray, target: float, *, rest
             "solution_predictions": preds, "history": hist}
 
 
-@atomic_stage
+@atomic_stage(simulates=False)
 def run_pso_bp(config: Config, out_dir: Path, *, responses: Path | None = None, coded: bool = False,
                ccd_dir: Path | None = None, factors: list[str] | None = None,
                target: float | None = None, seed: int | None = None,
