@@ -25,6 +25,8 @@ def files(tmp_path_factory):
     (d / "header.csv").write_text("run,A,B,C,D,E,F,G,angle\n")
     t6.assign(A=t6["A"] * 2).to_csv(d / "beyond.csv", index=False)
     t6.iloc[:6].to_csv(d / "short.csv", index=False)
+    t6.astype({"A": float}).assign(A=[0.5] + list(t6["A"][1:])).to_csv(d / "half.csv", index=False)
+    t6.assign(angle=[147.62] + list(t6["angle"][1:])).to_csv(d / "obtuse.csv", index=False)
     t6.assign(angle=[np.inf] + list(t6["angle"][1:])).to_csv(d / "inf.csv", index=False)
     (d / "binary.csv").write_bytes(bytes(range(256)) * 4)
     t10 = pd.read_csv(PAPER / "table10_ccd.csv")
@@ -95,6 +97,10 @@ CASES = [
     (["run-pb", "--responses", "{d}/inf.csv", "--coded", "--out", "{d}/out5"], 2, "the angle is infinite on line 2"),
     (["run-pb", "--responses", "{d}/short.csv", "--coded", "--out", "{d}/out_short"], 5,
      "needs at least 9 runs with an angle, but the data hold 6"),  # and leaves no out_short.failed
+    (["run-pb", "--responses", "{d}/half.csv", "--coded", "--out", "{d}/out_half"], 2,
+     "line 2: A sits at coded level 0.5; a screening design runs each factor at its low (-1) or high"),
+    (["run-pb", "--responses", "{d}/obtuse.csv", "--coded", "--out", "{d}/out_obtuse"], 2,
+     "the angle 147.62 on line 2 is not an angle of repose"),
     (["run-pb", "--responses", "{d}/beyond.csv", "--coded", "--out", "{d}/out6"], 2, "lies outside +-1"),
     (["run-pb", "--responses", str(PAPER / "table6_pb.csv"), "--coded", "--alpha", "1.5", "--out", "{d}/out7"],
      2, "must lie in (0, 1)"),

@@ -92,7 +92,7 @@ def _flags(column: pd.Series, path: Path) -> np.ndarray:
 
 def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = False,
                    factors: list[str] | None = None, coded_limit=None,
-                   own_levels: bool = False) -> Responses:
+                   own_levels: bool = False, two_level: bool = False) -> Responses:
     """Parse and validate a responses CSV against the parameter space.
 
     Every column must be a factor (natural or coded), the angle, or one of
@@ -101,7 +101,9 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
     coded levels (+-1 for a two-level design, +-alpha for a CCD; a callable gets the
     number of factors). With ``own_levels`` a
     natural-unit file is coded by its own lowest and highest level per factor (a
-    two-level screening replay), not by the config's ranges.
+    two-level screening replay), not by the config's ranges. With ``two_level`` every run
+    must sit at a factor's low or high level, or at the centre of all of them (a screening
+    design's centre point). An angle must lie strictly between 0 and 90 degrees.
     """
     p = Path(path)
     if not p.is_file():
@@ -160,6 +162,12 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
         lines = ", ".join(str(i + 2) for i in np.flatnonzero(infinite.to_numpy())[:5])
         raise InputError(f"{str(p)!r}: the angle is infinite on line {lines}; give a finite angle in "
                          "degrees, or leave the cell empty for a failed run")
+    outside = (df["angle"] <= 0) | (df["angle"] >= 90)
+    if outside.any():
+        i = int(np.flatnonzero(outside.to_numpy())[0])
+        raise InputError(f"{str(p)!r}: the angle {df['angle'].iloc[i]:g} on line {i + 2} is not an angle "
+                         "of repose; give degrees strictly between 0 and 90, or leave the cell empty "
+                         "for a failed run")
     if callable(coded_limit):
         coded_limit = coded_limit(len(wanted))
     if coded and coded_limit is not None:
@@ -175,6 +183,7 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
     dropped = [f"line {i + 2}: " + ("empty angle" if nan_angle[i] else
                                     lump_note(df["angle"].iloc[i]))
                for i in np.flatnonzero(nan_angle | lump)]
+    lines = np.flatnonzero(~(nan_angle | lump)) + 2
     df = df[~(nan_angle | lump)].reset_index(drop=True)
     sub = space.subset(wanted)
     levels = None
@@ -193,7 +202,25 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
                 levels[code] = [lo, hi]
                 sub = sub.with_range(code, lo, hi)
         c = pd.DataFrame(sub.to_coded(n.to_numpy()), columns=wanted)
+    if two_level:
+        _check_two_level(c, lines, p, coded)
     extra = df.drop(columns=[col for col in df.columns if col in (*wanted, "angle")
                              or kinds.get(col, ("", ""))[0] == use])
     return Responses(n.reset_index(drop=True), c.reset_index(drop=True),
                      df["angle"].to_numpy(float), extra, dropped, levels)
+
+
+def _check_two_level(coded: pd.DataFrame, lines: np.ndarray, path: Path, as_coded: bool) -> None:
+    """Every row of a screening replay at -1 or +1 in each factor, or a centre point (all 0)."""
+    x = coded.to_numpy(float)
+    at_level = np.isclose(np.abs(x), 1.0, atol=1e-6)
+    centre = np.isclose(x, 0.0, atol=1e-6).all(axis=1)
+    bad = ~(at_level.all(axis=1) | centre)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        j = int(np.flatnonzero(~at_level[i])[0])
+        unit = "coded level" if as_coded else "level (coded by the file's own low and high)"
+        raise InputError(f"{str(path)!r}: line {lines[i]}: {coded.columns[j]} sits at {unit} "
+                         f"{x[i, j]:.4g}; a screening design runs each factor at its low (-1) or high "
+                         "(+1) level, or every factor at the centre (0) for a centre point. Fix the "
+                         "level or analyse the file as the design it is.")

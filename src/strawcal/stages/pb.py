@@ -88,7 +88,8 @@ def run_pb(config: Config, out_dir: Path, *, responses: Path | None = None, code
     blocks = None
     dropped_notes: list[str] = []
     if responses is not None:
-        resp = read_responses(responses, space, coded=coded, coded_limit=1.0, own_levels=not coded)
+        resp = read_responses(responses, space, coded=coded, coded_limit=1.0, own_levels=not coded,
+                              two_level=True)
         space = space.subset(list(resp.natural.columns))
         if resp.levels:
             for code, (lo, hi) in resp.levels.items():
