@@ -347,15 +347,20 @@ def _check_value(where: str, value: Any, spec: dict[str, Any]) -> Any:
         return value
     if kind == "walltime":
         import re
-        if not isinstance(value, str) or not re.fullmatch(r"(\d+-)?\d{1,3}:\d{2}:\d{2}", value):
+        m = re.fullmatch(r"(?:(\d+)-)?(\d{1,3}):([0-5]\d):([0-5]\d)", value) if isinstance(value, str) else None
+        if m is None or not any(int(g or 0) for g in m.groups()):
             raise ConfigError(f"{where} = {value!r} must be a Slurm time limit like '02:00:00' or "
-                              "'1-00:00:00' (days-hours:minutes:seconds).")
+                              "'1-00:00:00' (days-hours:minutes:seconds, minutes and seconds below 60, "
+                              "not all zero).")
         return value
     if kind == "codes":
         items = value.split(",") if isinstance(value, str) else None
         if not items or any(c.strip() not in "ABCDEFG" or len(c.strip()) != 1 for c in items):
             raise ConfigError(f"{where} = {value!r} must name factors by code, e.g. 'C,E,G'.")
-        return ",".join(c.strip() for c in items)
+        codes = [c.strip() for c in items]
+        if len(set(codes)) < len(codes):
+            raise ConfigError(f"{where} = {value!r} names a factor twice; name each once, e.g. 'C,E,G'.")
+        return ",".join(codes)
     if kind == "times":
         items = value if isinstance(value, list | tuple) else None
         if (items is None or len(items) > spec["max_items"]
