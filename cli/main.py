@@ -200,7 +200,7 @@ def main():
 @main.command()
 @config_options
 @fidelity_option
-@click.option("--seed", type=int, default=None, help="Seed (default: the config's).")
+@click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=None, help="Seed (default: the config's).")
 @out_option
 @click.option("--no-views", is_flag=True, help="Skip the rendered silhouettes (profile angle only).")
 @click.option("--json", "as_json", is_flag=True, help="Print result.json to stdout.")
@@ -332,6 +332,18 @@ def measure(opts):
                    f"target_n = {target['n']}")
 
 
+def _from_folder(value, command_name):
+    """An explicit ``--from`` folder, which must hold a stage's summary: without one the stage
+    would silently fall back to --factors and the config's ranges."""
+    if value is None:
+        return None
+    folder = Path(value)
+    if not (folder / "summary.json").is_file():
+        raise InputError(f"--from {value}: no summary.json there; point --from at the output folder "
+                         f"of `{command_name}`, or leave it out")
+    return folder
+
+
 def _refuse_repeated_photos(images, overlay):
     """One photo per repetition: the same file twice (by path or by content) would count one
     repetition twice and shrink the target's sd; two images with one name would write one
@@ -411,9 +423,10 @@ def steepest(opts):
     from strawcal.stages.tables import parse_factors
 
     responses = opts["responses"]
+    given = _from_folder(opts["pb_dir"], "strawcal run-pb")
     cfg, ctx, out = open_campaign(opts, "steepest", replay=bool(responses))
     with ctx as c:
-        pb_dir = Path(opts["pb_dir"]) if opts["pb_dir"] else c.folder / "pb"
+        pb_dir = given or c.folder / "pb"
         s = run_steepest(cfg, out, pb_dir=pb_dir, factors=parse_factors(opts["factors"]),
                          responses=Path(responses) if responses else None, coded=opts["coded"],
                          evaluator=c.evaluator, mode=opts["mode"], n_steps=opts["steps"],
@@ -445,10 +458,10 @@ def ccd(opts):
     from strawcal.stages.tables import parse_factors
 
     responses = opts["responses"]
+    given = _from_folder(opts["steepest_dir"], "strawcal steepest")
     cfg, ctx, out = open_campaign(opts, "ccd", replay=bool(responses))
     with ctx as c:
-        st = (Path(opts["steepest_dir"]) if opts["steepest_dir"]
-              else None if responses else c.folder / "steepest")
+        st = given or (None if responses else c.folder / "steepest")
         s = run_ccd(cfg, out, steepest_dir=st, factors=parse_factors(opts["factors"]),
                     responses=Path(responses) if responses else None, coded=opts["coded"],
                     evaluator=c.evaluator, target=opts["target"], region=opts["region"],
@@ -484,7 +497,8 @@ def ccd(opts):
 @out_option
 @factors_option
 @target_option
-@click.option("--seed", type=int, default=None, help="Seed of split, PSO and training.")
+@click.option("--seed", type=click.IntRange(0, 2**31 - 1), default=None,
+              help="Seed of split, PSO and training (default: the config's).")
 @click.option("--hidden", default="7", show_default=True, help="Hidden layer sizes, e.g. 7 or 8,4.")
 @click.option("--trainer", type=click.Choice(["lm", "adam"]), default="lm", show_default=True,
               help="Fine-tuning after PSO: Levenberg-Marquardt (trainlm) or Adam with dropout.")
@@ -585,7 +599,8 @@ def verify(opts):
                        evaluator=c.evaluator, n_seeds=opts["n_seeds"],
                        tolerance_percent=opts["tolerance_percent"], at=at)
     click.echo(Verdict.from_json(v.equivalence).sentence()
-               + (f"; about {v.seeds_needed} seeds would verify it at this scatter (power 0.8)"
+               + (f"; at this scatter about {v.seeds_needed} seeds would verify a set that is on "
+                  "target (power 0.8)"
                   if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")
     _echo_intervals(v.verdict, v.parameter_intervals, cfg)
     if v.verdict != "verified":

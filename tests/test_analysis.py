@@ -187,14 +187,24 @@ def test_ccd_region_is_shifted_to_keep_axial_points_physical(config):
     assert len(notes) == 1 and notes[0].startswith("G: centre 0.01 ->")
 
 
-def test_ccd_axial_points_stay_above_the_restitution_liggghts_refuses(config):
+def test_ccd_axial_points_stay_admissible_after_rounding_and_off_an_excluded_low(config):
+    from strawcal.config import load_config
+    from strawcal.design.doe import central_composite, rotatable_alpha
     from strawcal.space import ParameterSpace
-    from strawcal.stages.ccd import feasible_region
+    from strawcal.stages.ccd import feasible_region, region_space
 
     region, notes = feasible_region(config, {"A": {"center": 0.06, "half_range": 0.04}}, 1.68179)
     axial_low = region["A"]["center"] - 1.68179 * region["A"]["half_range"]
     assert axial_low > 0.05 and notes[0].startswith("A: centre 0.06 ->")
     ParameterSpace.validate_point(config.space, {"A": axial_low})  # LIGGGHTS takes it
+    # G over its whole config range: the shifted axial point must not round to -3e-17
+    embedded = load_config()  # G from 0.01 to 0.20: the shift landed at -2.8e-17 there
+    whole = {f.code: {"center": f.center, "half_range": f.half_range}
+             for f in embedded.space.subset(list("CEG")).factors}
+    region, _ = feasible_region(embedded, whole, rotatable_alpha(3))
+    coded, _ = central_composite(3, 1)
+    for point in region_space(embedded, region).to_natural(coded):
+        ParameterSpace.validate_point(embedded.space, dict(zip("CEG", point, strict=True)))
 
 
 def test_ccd_warns_when_noise_dominates(config, paper, tmp_path):

@@ -117,8 +117,8 @@ CASES = [
     (["simulate", "--set", "campaign.target_sd_deg=1.5"], 2, "go together"),
     (["steepest", "--responses", str(PAPER / "table8_steepest_ascent.csv"), "--steps", "1"], 2,
      "Invalid value for '--steps'"),
-    (["steepest", "--from", "{d}/emptydir", "--backend", "python:strawcal.standin:paper_response",
-      "--name", "{d}/c1"], 5, "no factors to follow"),
+    (["steepest", "--backend", "python:strawcal.standin:paper_response", "--name", "{d}/c1"], 5,
+     "no factors to follow"),
     (["steepest", "--from", "{d}/corrupt", "--backend", "python:strawcal.standin:paper_response",
       "--name", "{d}/c2"], 2, "cannot be read as a summary"),
     (["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--coded", "--factors", "C,E,G",
@@ -130,6 +130,8 @@ CASES = [
     (["ccd", "--responses", str(PAPER / "table10_ccd.csv"), "--region", "axial"], 2, "Invalid value"),
     (["ccd", "--scheduler", "tcp://x:1", "--factors", "C,E"], 2, "needs --executor dask"),
     (["pso-bp", "--hidden", "0", "--responses", str(PAPER / "table10_ccd.csv")], 2, "layer sizes 1-256"),
+    (["pso-bp", "--seed", "-1", "--responses", str(PAPER / "table10_ccd.csv"), "--coded"], 2,
+     "Invalid value for '--seed': -1 is not in the range 0<=x<=2147483647"),
     (["pso-bp", "--responses", str(PAPER / "table10_ccd.csv"), "--factors", "C,E,G", "--target", "inf",
       "--out", "{d}/out11"], 5, "must be an angle of repose in degrees, from 1 to 89"),
     (["pso-bp", "--responses", str(PAPER / "table10_ccd.csv"), "--factors", "C,C", "--out", "{d}/out12"],
@@ -146,6 +148,10 @@ CASES = [
     (["simulate", "--set", "G=0.03", "--set", "jkr_surface_energy=0.04"], 2,
      "jkr_surface_energy is already set (--set G=0.03)"),
     (["simulate", "--set", "campaign.seed=1", "--set", "campaign.seed=2"], 2, "campaign.seed is already set"),
+    (["steepest", "--from", "{d}/nothere", "--factors", "C,E,G", "--backend",
+      "python:strawcal.standin:paper_response", "--name", "{d}/c12"], 2, "--from {d}/nothere: no summary.json there"),
+    (["ccd", "--from", "{d}/emptydir", "--factors", "C,E,G", "--backend",
+      "python:strawcal.standin:paper_response", "--name", "{d}/c13"], 2, "point --from at the output folder of `strawcal steepest`"),
     (["config", "--set", 'campaign.bo_factors="C,C"'], 2, "campaign.bo_factors = 'C,C' names a factor twice"),
     (["config", "--set", 'slurm.walltime="99:99:99"'], 2, "minutes and seconds below 60"),
     (["config", "--set", 'slurm.walltime="0-00:00:00"'], 2, "not all zero"),
@@ -201,7 +207,7 @@ def test_bad_input_gives_a_message_and_an_exit_code(files, args, code, fragment,
     r = CliRunner().invoke(main, argv)
     out = r.output
     assert r.exit_code == code, out
-    assert fragment in out, out
+    assert fragment.replace("{d}", str(files)) in out, out
     assert "Traceback" not in out and not isinstance(r.exception, AssertionError | TypeError | KeyError)
     assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
     assert (files / "part.toml").read_text() == before  # a refused --into writes nothing

@@ -69,7 +69,7 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     r = CliRunner().invoke(main, [*base, "--seeds", "3", "--tolerance-percent", "0.1", "--out", "v3"])
     assert r.exit_code == 3 and any(line.split(":")[0] in ("CONSISTENT", "REJECTED")
                                     for line in r.output.splitlines()), r.output
-    assert "seeds would verify it" in r.output
+    assert "seeds would verify a set that is on target" in r.output
     v3 = json.loads((tmp_path / "v3" / "summary.json").read_text())
     assert v3["verdict"] != "verified"
     # a rejected verification's values are a candidate, never "calibrated"

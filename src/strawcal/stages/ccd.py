@@ -46,8 +46,9 @@ def feasible_region(config: Config, region: dict[str, dict[str, float]],
     for code, r in region.items():
         f = config.space.factor(code)
         lo, hi, lo_excluded = ParameterSpace.admissible(f.name)
-        if lo_excluded:  # an axial point on it would be refused: keep 1 % of the span off it
-            lo += 0.01 * (hi - lo)
+        # keep the axial points a hair inside, so that rounding cannot put one at -3e-17; off an
+        # excluded low (an axial point on it would be refused) by 1 % of the span
+        lo, hi = lo + (0.01 if lo_excluded else 1e-9) * (hi - lo), hi - 1e-9 * (hi - lo)
         c, h = r["center"], r["half_range"]
         if 2 * alpha * h > hi - lo:
             h = (hi - lo) / (2 * alpha)
