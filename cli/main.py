@@ -174,6 +174,9 @@ def open_campaign(opts: Options, stage: str, *, replay: bool = False):
                           f"--executor {opts['executor']})")
     out = opts["out_dir"]
     if stage == "" and out:
+        if opts["name"]:
+            raise ConfigError(f"--name {opts['name']} and --out {out} both name the campaign folder; "
+                              "give one of them")
         folder = Path(out)
     ctx = Campaign.open(cfg, folder, sim, progress=printer(quiet), log=log)
     return cfg, ctx, (Path(out) if out and stage else folder / stage if stage else folder)

@@ -96,6 +96,17 @@ def test_dask_local_cluster_runs_a_stage(config, tmp_path):
     assert s.n_used == 12
 
 
+def test_a_stage_runs_on_a_dask_scheduler_named_by_address(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+    monkeypatch.chdir(tmp_path)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        r = CliRunner().invoke(main, ["run-pb", "--executor", "dask", "--scheduler", cluster.scheduler_address,
+                                      "--backend", "python:strawcal.standin:paper_response", "--name", "d",
+                                      "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "runs/d/pb/summary.json").read_text())["n_used"] == 12
+
+
 def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = CliRunner().invoke(main, ["campaign", "--backend", "python:strawcal.standin:paper_response",

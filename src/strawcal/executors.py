@@ -40,6 +40,18 @@ class LocalExecutor:
         pass
 
 
+def connect_scheduler(address: str):
+    """A Dask client of the scheduler at ``address``, or an error naming it (checked before a
+    campaign starts, so that a mistyped address leaves nothing behind)."""
+    from distributed import Client
+    try:
+        return Client(address, timeout="20s")
+    except (ValueError, OSError, TimeoutError) as exc:
+        raise ConfigError(f"--scheduler {address}: no Dask scheduler to connect to ({exc}); give a "
+                          "running scheduler's address, e.g. tcp://host:8786, or leave --scheduler "
+                          "out for a local cluster") from None
+
+
 class DaskExecutor:
     """Dask distributed: ``scheduler`` address, or a LocalCluster of ``jobs`` workers."""
 
@@ -53,7 +65,7 @@ class DaskExecutor:
         import os
         self._cluster = None
         if scheduler:
-            self.client = Client(scheduler, timeout="20s")
+            self.client = connect_scheduler(scheduler)
         else:
             self._cluster = LocalCluster(n_workers=max(1, jobs or os.cpu_count() or 1),
                                          threads_per_worker=1, processes=True,

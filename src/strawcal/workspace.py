@@ -57,6 +57,9 @@ class Campaign:
             yield cls(config, Path(folder), None)
             return
         folder = Path(folder)
+        if options.executor == "dask" and options.scheduler:
+            from .executors import connect_scheduler
+            connect_scheduler(options.scheduler).close()
         made = missing_dirs(folder)
         ev = Evaluator(config, folder, fidelity=options.fidelity, jobs=options.jobs,
                        executor=options.executor, scheduler=options.scheduler,
