@@ -934,7 +934,7 @@ def materials_add(opts):
     calibration = campaign_calibration(opts["campaign_dir"], opts["name"], cfg, stage=opts["stage"])
     mdb = MaterialDB(opts["db"])
     set_id = mdb.add_calibration(calibration)
-    click.echo(f"added parameter set {set_id} to {calibration['material']} in {mdb.path}")
+    click.echo(f"added parameter set {set_id} to {calibration.material} in {mdb.path}")
 
 
 @materials.command("export")

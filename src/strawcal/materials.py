@@ -14,7 +14,7 @@ import math
 import os
 import sqlite3
 import tomllib
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -129,8 +129,19 @@ def _runs_at(store: Path, parameters: dict[str, float], fidelity: str | None) ->
     return found
 
 
+@dataclass(frozen=True)
+class Calibration:
+    """A campaign's calibrated parameter set as the database stores it."""
+
+    material: str
+    parameters: dict[str, float]
+    provenance: dict[str, Any]
+    config: Config
+    campaign: str  # the campaign folder's name
+
+
 def campaign_calibration(campaign_dir: str | Path, name: str | None = None,
-                         config: Config | None = None, stage: str | None = None) -> dict[str, Any]:
+                         config: Config | None = None, stage: str | None = None) -> Calibration:
     """What ``strawcal materials add`` stores of a campaign: the material name, the calibrated
     parameters and their provenance, read and checked before any database is opened (a refused
     campaign leaves no new database behind)."""
@@ -170,9 +181,7 @@ def campaign_calibration(campaign_dir: str | Path, name: str | None = None,
             # None for runs from before they were recorded)
             "particles": (run.get("inputs") or {}).get("particles"),
             "date": _now()}
-
-    return {"material": material, "parameters": params, "provenance": prov, "config": config,
-            "campaign": d.name}
+    return Calibration(material, params, prov, config, d.name)
 
 
 class MaterialDB:
@@ -267,10 +276,10 @@ class MaterialDB:
         the verification of ``stage`` (verify, bo or mfbo; default: the one the campaign has)."""
         return self.add_calibration(campaign_calibration(campaign_dir, name, config, stage))
 
-    def add_calibration(self, calibration: dict[str, Any]) -> int:
+    def add_calibration(self, calibration: Calibration) -> int:
         """Store what :func:`campaign_calibration` read; returns the new set's id."""
-        material, params, prov = calibration["material"], calibration["parameters"], calibration["provenance"]
-        config, campaign = calibration["config"], calibration["campaign"]
+        material, params, prov = calibration.material, calibration.parameters, calibration.provenance
+        config, campaign = calibration.config, calibration.campaign
 
         def tx(c):
             if not c.execute("SELECT 1 FROM materials WHERE name = ?", (material,)).fetchone():
