@@ -159,7 +159,9 @@ def open_campaign(opts: Options, stage: str, *, replay: bool = False):
     from strawcal.workspace import Campaign, SimulationOptions, campaign_dir
 
     cfg, _ = load(opts)
-    folder = campaign_dir(cfg, opts["name"])
+    out = opts["out_dir"]
+    # the campaign command's --out is the campaign folder; a stage's --out its own folder
+    folder = campaign_dir(cfg, opts["name"], out if stage == "" else None)
     sim = SimulationOptions(opts["fidelity"], opts["jobs"], opts["executor"], opts["scheduler"],
                             opts["backend"], opts["retry_failed"])
     quiet = opts["quiet"]
@@ -172,12 +174,6 @@ def open_campaign(opts: Options, stage: str, *, replay: bool = False):
     elif opts["scheduler"] and opts["executor"] != "dask":
         raise ConfigError(f"--scheduler {opts['scheduler']} needs --executor dask (it was "
                           f"--executor {opts['executor']})")
-    out = opts["out_dir"]
-    if stage == "" and out:
-        if opts["name"]:
-            raise ConfigError(f"--name {opts['name']} and --out {out} both name the campaign folder; "
-                              "give one of them")
-        folder = Path(out)
     ctx = Campaign.open(cfg, folder, sim, progress=printer(quiet), log=log)
     return cfg, ctx, (Path(out) if out and stage else folder / stage if stage else folder)
 

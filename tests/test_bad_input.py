@@ -184,6 +184,8 @@ CASES = [
       "--backend", "python:strawcal.standin:paper_response", "--name", "{d}/c12"], 5,
      "--tolerance-percent 0.0 must be a positive"),
     (["report", "--out", "{d}/nocampaign"], 2, "no campaign at"),
+    (["report", "--out", "{d}/p"], 2, "holds no stage folder of a campaign"),  # a stage's folder
+    (["status", "--name", "x", "--out", "{d}/p"], 2, "both name the campaign folder; give one of them"),
     (["status", "--out", "{d}/nocampaign"], 2, "no campaign folder"),
     (["config", "--set", "fidelity.quick.vtk=all"], 2, "choose one of 'off', 'states', 'series'"),
     (["config", "--set", "fidelity.tiny.frame_interval_s=0"], 2, "it must be >= 0.001 s"),

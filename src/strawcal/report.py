@@ -22,7 +22,7 @@ import pandas as pd
 
 from .cohesion import CONVERSION_TEXT
 from .config import Config
-from .errors import StrawcalError
+from .errors import InputError, StrawcalError
 from .stages.artifacts import (
     BOSummary,
     CCDSummary,
@@ -513,7 +513,14 @@ def _environment() -> jinja2.Environment:
 
 
 def write_report(config: Config, campaign_dir: Path) -> Path:
-    """report/report.md and report/report.html from the stage folders present."""
+    """report/report.md and report/report.html from the stage folders present (an error when
+    the folder holds none: it is not a campaign)."""
+    present = [name for name, _, _ in STAGES
+               if (Path(campaign_dir) / name).is_dir() or (Path(campaign_dir) / f"{name}.failed").is_dir()]
+    if not present:
+        raise InputError(f"{campaign_dir} holds no stage folder of a campaign ("
+                         + ", ".join(f"{name}/" for name, _, _ in STAGES) + "); give --name or --out "
+                         "of a campaign folder, not of one stage's")
     out = Path(campaign_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
     ctx = report_context(config, campaign_dir)

@@ -15,6 +15,7 @@ from typing import Any
 
 from .campaign import CampaignLock, Evaluator
 from .config import Config
+from .errors import ConfigError
 from .store import missing_dirs, remove_empty
 
 RUNS_ROOT = Path("runs")
@@ -33,7 +34,11 @@ class SimulationOptions:
 
 
 def campaign_dir(config: Config, name: str | None = None, folder: str | Path | None = None) -> Path:
-    """``folder`` if given, else ``runs/<name or the config's campaign name>``."""
+    """``folder`` if given, else ``runs/<name or the config's campaign name>``; both given is an
+    error (one would be ignored)."""
+    if name and folder:
+        raise ConfigError(f"--name {name} and --out {folder} both name the campaign folder; give one "
+                          "of them")
     return Path(folder) if folder else RUNS_ROOT / (name or config.campaign.name)
 
 
