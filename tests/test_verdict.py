@@ -74,7 +74,7 @@ def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, 
     assert v3["verdict"] != "verified"
     # a rejected verification's values are a candidate, never "calibrated"
     assert ("candidate, not calibrated (rejected): " if v3["verdict"] == "rejected" else "calibrated: ") in r.output
-    r = CliRunner().invoke(main, ["report", "--name", "v", "--out", "."])
+    r = CliRunner().invoke(main, ["report", "--out", "."])
     assert r.exit_code == 0, r.output
     # --at verifies a set given by hand: the CCD's optimum typed in is the same runs (reused)
     # and the same verdict; factors it does not name stay at the config's defaults

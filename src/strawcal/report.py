@@ -514,13 +514,13 @@ def _environment() -> jinja2.Environment:
 
 def write_report(config: Config, campaign_dir: Path) -> Path:
     """report/report.md and report/report.html from the stage folders present (an error when
-    the folder holds none: it is not a campaign)."""
-    present = [name for name, _, _ in STAGES
-               if (Path(campaign_dir) / name).is_dir() or (Path(campaign_dir) / f"{name}.failed").is_dir()]
-    if not present:
+    the folder holds neither one nor a run store: it is not a campaign)."""
+    d = Path(campaign_dir)
+    if not any((d / name).is_dir() or (d / f"{name}.failed").is_dir() for name, _, _ in STAGES) \
+            and not (d / "runs").is_dir():
         raise InputError(f"{campaign_dir} holds no stage folder of a campaign ("
-                         + ", ".join(f"{name}/" for name, _, _ in STAGES) + "); give --name or --out "
-                         "of a campaign folder, not of one stage's")
+                         + ", ".join(f"{name}/" for name, _, _ in STAGES) + ") and no runs/; give "
+                         "--name or --out of a campaign folder, not of one stage's")
     out = Path(campaign_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
     ctx = report_context(config, campaign_dir)
