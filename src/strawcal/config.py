@@ -672,13 +672,14 @@ def parse_value(text: str) -> Any:
         return text  # left as a string; validation rejects it where a number is required
 
 
+_FACTOR_KEYS = set(ParameterSpace.KNOWN) | {c for c, _, _ in ParameterSpace.KNOWN.values()}
+
+
 def split_sets(values: tuple[str, ...] | list[str],
                option: str = "--set") -> tuple[dict[str, Any], dict[str, Any]]:
     """Split ``--set NAME=VALUE`` items (or another option's) into contact parameters (by name
     or code) and dotted config keys; anything else is an error with a suggestion."""
     params, overrides = {}, {}
-    name_of = {c: n for n, (c, _, _) in ParameterSpace.KNOWN.items()} | {n: n for n in ParameterSpace.KNOWN}
-    known = set(name_of)
     given: dict[str, str] = {}  # one value per parameter or key: a repeated one is refused
     for item in values:
         if "=" not in item:
@@ -686,17 +687,18 @@ def split_sets(values: tuple[str, ...] | list[str],
         key, raw = item.split("=", 1)
         key = key.strip()
         value = parse_value(raw.strip())
-        same = name_of.get(key, key)
+        factor = ParameterSpace.known_name(key)
+        same = factor or key
         if same in given:
             raise ConfigError(f"{option} {item}: {same} is already set ({option} {given[same]}); "
                               "give each once")
         given[same] = item
-        if key in known:
+        if factor:
             params[key] = value
         elif "." in key:
             overrides[key] = value
         else:
-            raise ConfigError(f"{option} {key}: unknown parameter{_did_you_mean(key, sorted(known))}; use a "
+            raise ConfigError(f"{option} {key}: unknown parameter{_did_you_mean(key, sorted(_FACTOR_KEYS))}; use a "
                               "contact parameter (A-G or its name) or a dotted config key like "
                               "apparatus.lift_speed_m_s")
     return params, overrides

@@ -69,6 +69,13 @@ class ParameterSpace:
     LOW_EXCLUDED = frozenset({"restitution_straw_straw", "restitution_straw_steel"})
 
     @classmethod
+    def known_name(cls, key: str) -> str | None:
+        """The factor name of a code or name (``"G"`` -> ``"jkr_surface_energy"``), else None."""
+        if key in cls.KNOWN:
+            return key
+        return next((n for n, (c, _, _) in cls.KNOWN.items() if c == key), None)
+
+    @classmethod
     def admissible(cls, name: str) -> tuple[float, float, bool]:
         """A factor's physically admissible ``(lo, hi, lo_excluded)``."""
         lo, hi = cls.KNOWN[name][2]
