@@ -161,6 +161,11 @@ CASES = [
     (["config", "--set", 'slurm.walltime="99:99:99"'], 2, "minutes and seconds below 60"),
     (["config", "--set", 'slurm.walltime="0-00:00:00"'], 2, "not all zero"),
     (["verify", "--at", "G=0.05", "--at", "G=0.06"], 2, "--at G=0.06: jkr_surface_energy is already set"),
+    # a single-valued option given twice: click kept the last and dropped the first unsaid
+    (["ccd", "--factors", "C,E,G", "--factors", "C,E"], 2, "--factors given more than once"),
+    (["simulate", "--fidelity", "tiny", "--fidelity=quick"], 2, "--fidelity given more than once"),
+    (["run-pb", "--coded", "--coded", "--responses", "{d}/header.csv"], 2, "--coded given more than once"),
+    (["materials", "list", "--db", "{d}/a.sqlite", "--db", "{d}/b.sqlite"], 2, "--db given more than once"),
     (["verify", "--from", "{d}/emptydir", "--name", "{d}/c3"], 2, "results not found"),
     (["verify", "--from", "{d}/oldschema", "--name", "{d}/c4"], 2, "written by another strawcal version"),
     (["verify", "--responses", "x.csv"], 2, "No such option '--responses'"),
