@@ -138,6 +138,28 @@ def test_silhouette_renders_at_scale_and_measures_a_cone_of_known_slope():
         assert got == pytest.approx(true, abs=3.0), (true, got)
 
 
+def test_the_flank_band_picks_the_part_of_a_two_slope_pile_it_fits():
+    """A pile steep at the top (50 deg) over a shallow toe (25 deg), the kink at half its
+    height: the lower half reads the toe, the upper half the top, 20-80 % lies between."""
+    rng = np.random.default_rng(5)
+    r, top = 0.002, 0.06
+    steep, shallow = math.tan(math.radians(50)), math.tan(math.radians(25))
+    r_top = top / steep
+    r_toe = (r_top - 0.5 * top / steep) + 0.5 * top / shallow
+
+    def height(rho):
+        return np.maximum(steep * (r_top - rho), shallow * (r_toe - rho))
+
+    p = rng.uniform([-r_toe, -r_toe, r], [r_toe, r_toe, top], (200000, 3))
+    p = p[p[:, 2] + r <= height(np.hypot(p[:, 0], p[:, 1]))][:12000]
+    pile = Snapshot(0, {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "radius": np.full(len(p), r)})
+    got = {band: measure_views(pile, None, n_views=4, band=band) for band in ((0.0, 0.5), (0.5, 1.0), (0.2, 0.8))}
+    assert got[(0.0, 0.5)]["angle_deg"] == pytest.approx(25.0, abs=3.0)
+    assert got[(0.5, 1.0)]["angle_deg"] == pytest.approx(50.0, abs=4.0)
+    assert 25.0 + 3.0 < got[(0.2, 0.8)]["angle_deg"] < 50.0 - 3.0
+    assert "0-50 % band" in got[(0.0, 0.5)]["method"] and "20-80 % band" in got[(0.2, 0.8)]["method"]
+
+
 class _Html(HTMLParser):
     def __init__(self):
         super().__init__()

@@ -49,11 +49,13 @@ def silhouette(snapshot: Snapshot, azimuth_deg: float, mm_per_px: float,
 
 
 def measure_views(snapshot: Snapshot, out_dir: Path | None, *, n_views: int = 4,
-                  mm_per_px: float | None = None, azimuth_offset_deg: float = 0.0) -> dict:
+                  mm_per_px: float | None = None, azimuth_offset_deg: float = 0.0,
+                  band: tuple[float, float] = (0.2, 0.8)) -> dict:
     """Render ``n_views`` silhouettes, measure both flanks of each; mean and spread of flanks.
 
     The views lie at ``azimuth_offset_deg + 180 i / n_views``; an offset of half a step
     (90 / n_views) gives a second, interleaved set of the same pile (the noise study).
+    ``band`` is the height band of the flank fit (fractions of the pile height).
     """
     r_med = float(np.median(snapshot["radius"]))
     mm_per_px = mm_per_px or r_med * 1e3 / 8.0  # a sphere is 16 px across
@@ -66,7 +68,7 @@ def measure_views(snapshot: Snapshot, out_dir: Path | None, *, n_views: int = 4,
         base = img.shape[0] - 21  # margin_px=20: the last pile row sits just above the plate
         entry = {"azimuth_deg": az}
         try:
-            res = extract_profile(img, base_row=base, mm_per_px=mm_per_px)
+            res = extract_profile(img, base_row=base, mm_per_px=mm_per_px, band=band)
             entry.update(left_deg=res.left_deg, right_deg=res.right_deg,
                          left_r2=res.left.r2, right_r2=res.right.r2)
             flanks += [res.left_deg, res.right_deg]
@@ -82,5 +84,6 @@ def measure_views(snapshot: Snapshot, out_dir: Path | None, *, n_views: int = 4,
         "angle_deg": float(f.mean()) if f.size else None,
         "sd_deg": float(f.std(ddof=1)) if f.size > 1 else (0.0 if f.size else None),
         "n_flanks": int(f.size), "mm_per_px": mm_per_px, "views": views,
-        "method": "silhouette views, strawcal.profile.extract_profile (isodata, 20-80 % band)",
+        "method": "silhouette views, strawcal.profile.extract_profile "
+                  f"(isodata, {100 * band[0]:g}-{100 * band[1]:g} % band)",
     }
