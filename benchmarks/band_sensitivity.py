@@ -23,8 +23,10 @@ import numpy as np
 from scipy import stats
 
 from strawcal.dump import read_dump
+from strawcal.errors import InputError
 from strawcal.render import measure_views
 from strawcal.runner import LOG_NAME, stored_instability
+from strawcal.store import stored_results
 from strawcal.verdict import partly_standing
 
 DEFAULT_BAND = (0.2, 0.8)
@@ -56,13 +58,10 @@ def main() -> None:
                     help="height bands LOW,HIGH as fractions of the pile height")
     a = ap.parse_args()
     bands = list(dict.fromkeys([DEFAULT_BAND, *a.bands]))
-    files = []
-    for folder in a.folders:
-        found = sorted(folder.glob("runs/*/result.json")) + sorted(folder.glob("*/result.json"))
-        if not found:
-            ap.error(f"no runs in {folder}: give a campaign folder (runs/*/result.json) "
-                     "or a folder of `strawcal simulate --out` folders (*/result.json)")
-        files += found
+    try:
+        files = stored_results(a.folders)
+    except InputError as exc:
+        ap.error(str(exc))
     angles: dict[tuple[float, float], list[float]] = {b: [] for b in bands}
     left_out: dict[str, int] = {}
     stored_diffs = []

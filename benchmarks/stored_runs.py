@@ -40,10 +40,10 @@ from scipy import stats
 
 from strawcal.config import load_config
 from strawcal.deck import run_inputs
-from strawcal.errors import StrawcalError
+from strawcal.errors import InputError, StrawcalError
 from strawcal.geometric import wall_flanks
 from strawcal.runner import LOG_NAME, stored_instability
-from strawcal.store import FINISHED_OK, json_safe
+from strawcal.store import FINISHED_OK, json_safe, stored_results
 from strawcal.verdict import equivalence_verdict, heap_angles, partly_standing, verdict_of_runs
 
 
@@ -55,13 +55,10 @@ def main() -> None:
     ap.add_argument("--min-runs", type=int, default=1, help="only points with at least this many runs")
     a = ap.parse_args()
     cfg = load_config(a.config)
-    files = []
-    for folder in a.campaign:
-        found = sorted(folder.glob("runs/*/result.json")) + sorted(folder.glob("*/result.json"))
-        if not found:
-            ap.error(f"no runs in {folder}: give a campaign folder (runs/*/result.json) "
-                     "or a folder of `strawcal simulate --out` folders (*/result.json)")
-        files += found
+    try:
+        files = stored_results(a.campaign)
+    except InputError as exc:
+        ap.error(str(exc))
     groups: dict[tuple, list[dict]] = defaultdict(list)
     blown: list[tuple[Path, str]] = []
     for f in files:

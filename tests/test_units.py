@@ -138,26 +138,58 @@ def test_silhouette_renders_at_scale_and_measures_a_cone_of_known_slope():
         assert got == pytest.approx(true, abs=3.0), (true, got)
 
 
-def test_the_flank_band_picks_the_part_of_a_two_slope_pile_it_fits():
-    """A pile steep at the top (50 deg) over a shallow toe (25 deg), the kink at half its
-    height: the lower half reads the toe, the upper half the top, 20-80 % lies between."""
-    rng = np.random.default_rng(5)
-    r, top = 0.002, 0.06
-    steep, shallow = math.tan(math.radians(50)), math.tan(math.radians(25))
+def _two_slope_pile(rng, steep_deg=50.0, shallow_deg=25.0, top=0.06, r=0.002, n=12000):
+    """Spheres filling a pile steep at the top over a shallow toe, the kink at half its height."""
+    steep, shallow = math.tan(math.radians(steep_deg)), math.tan(math.radians(shallow_deg))
     r_top = top / steep
     r_toe = (r_top - 0.5 * top / steep) + 0.5 * top / shallow
-
-    def height(rho):
-        return np.maximum(steep * (r_top - rho), shallow * (r_toe - rho))
-
     p = rng.uniform([-r_toe, -r_toe, r], [r_toe, r_toe, top], (200000, 3))
-    p = p[p[:, 2] + r <= height(np.hypot(p[:, 0], p[:, 1]))][:12000]
-    pile = Snapshot(0, {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "radius": np.full(len(p), r)})
+    rho = np.hypot(p[:, 0], p[:, 1])
+    p = p[p[:, 2] + r <= np.maximum(steep * (r_top - rho), shallow * (r_toe - rho))][:n]
+    return Snapshot(0, {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "radius": np.full(len(p), r)})
+
+
+def test_the_flank_band_picks_the_part_of_a_two_slope_pile_it_fits():
+    """The lower half of a 50-over-25 deg pile reads the toe, the upper half the top, 20-80 %
+    lies between."""
+    pile = _two_slope_pile(np.random.default_rng(5))
     got = {band: measure_views(pile, None, n_views=4, band=band) for band in ((0.0, 0.5), (0.5, 1.0), (0.2, 0.8))}
     assert got[(0.0, 0.5)]["angle_deg"] == pytest.approx(25.0, abs=3.0)
     assert got[(0.5, 1.0)]["angle_deg"] == pytest.approx(50.0, abs=4.0)
     assert 25.0 + 3.0 < got[(0.2, 0.8)]["angle_deg"] < 50.0 - 3.0
     assert "0-50 % band" in got[(0.0, 0.5)]["method"] and "20-80 % band" in got[(0.2, 0.8)]["method"]
+
+
+def test_band_sensitivity_refits_stored_heaps_per_band(tmp_path):
+    """benchmarks/band_sensitivity.py on two stored two-slope heaps and a standing column:
+    the heaps' lower half reads the toe, and the column is left out and counted."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rng = np.random.default_rng(7)
+    for name, status, shallow in (("seed1", "ok", 25.0), ("seed2", "ok", 28.0), ("seed3", "standing", 25.0)):
+        pile = _two_slope_pile(rng, shallow_deg=shallow)
+        (tmp_path / name).mkdir()
+        rows = "\n".join(f"{i + 1} {x:.6e} {y:.6e} {z:.6e} {rad:.6e}" for i, (x, y, z, rad) in
+                         enumerate(zip(pile["x"], pile["y"], pile["z"], pile["radius"], strict=True)))
+        (tmp_path / name / "final.dump").write_text(
+            f"ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{len(pile)}\nITEM: BOX BOUNDS ff ff ff\n"
+            f"-1 1\n-1 1\n0 1\nITEM: ATOMS id x y z radius\n{rows}\n")
+        (tmp_path / name / "result.json").write_text(json.dumps(
+            {"fidelity": "standard", "status": status, "angle_deg": 35.0 if status == "ok" else None,
+             "inputs": {"fidelity": {"n_views": 4}}}))
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "band_sensitivity.py"
+    r = subprocess.run([sys.executable, str(script), str(tmp_path), "--bands", "0,0.5", "0.5,1"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "2 heaps (left out: standing 1)" in r.stdout
+    lower = next(ln for ln in r.stdout.splitlines() if ln.startswith("0-50 % |"))
+    assert 23.0 < float(lower.split("|")[1].split("+-")[0]) < 30.0, lower
+    assert float(lower.split("|")[3].split("deg")[0]) < -3.0, lower  # below 20-80 %, paired
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True)
+    assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
 
 
 class _Html(HTMLParser):

@@ -178,6 +178,20 @@ def read_result(run_dir: Path) -> dict | None:
         return None
 
 
+def stored_results(folders: list[Path]) -> list[Path]:
+    """The result.json files of campaign folders (``runs/*/``) or folders of ``strawcal
+    simulate --out`` folders (``*/``), in name order per folder; a folder with none is an
+    InputError naming it."""
+    files = []
+    for folder in map(Path, folders):
+        found = sorted(folder.glob(f"runs/*/{RESULT_NAME}")) + sorted(folder.glob(f"*/{RESULT_NAME}"))
+        if not found:
+            raise InputError(f"no runs in {folder}: give a campaign folder (runs/*/{RESULT_NAME}) "
+                             f"or a folder of `strawcal simulate --out` folders (*/{RESULT_NAME})")
+        files += found
+    return files
+
+
 def clear_run_dir(out: Path) -> None:
     """Make way for a run in ``out``: a recorded (failed) result moves to the failed
     attempts, with its log; an unfinished folder of a killed run is removed."""
