@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import click
@@ -186,23 +187,23 @@ def _on_sigterm(signum, frame):
     os._exit(143)
 
 
-class OnceCommand(click.Command):
-    """A command that refuses a single-valued option given twice; click keeps the last."""
+class _Once:
+    """Refuses a single-valued option given twice before click parses (click keeps the last)."""
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         refuse_repeated(self, ctx, args)
         return super().parse_args(ctx, args)
 
 
-class OnceGroup(click.Group):
+class OnceCommand(_Once, click.Command):
+    """A command that refuses a single-valued option given twice."""
+
+
+class OnceGroup(_Once, click.Group):
     """A group whose commands and subgroups refuse a single-valued option given twice."""
 
     command_class = OnceCommand
     group_class = type  # subgroups are OnceGroups too
-
-    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        refuse_repeated(self, ctx, args)
-        return super().parse_args(ctx, args)
 
 
 def refuse_repeated(cmd: click.Command, ctx: click.Context, args: list[str]) -> None:
@@ -210,17 +211,12 @@ def refuse_repeated(cmd: click.Command, ctx: click.Context, args: list[str]) -> 
     more than once: `--factors C,E,G --factors C,E` ran C,E and dropped C,E,G unsaid."""
     if ctx.resilient_parsing:
         return
-    parser = cmd.make_parser(ctx)
-    parser.allow_interspersed_args = cmd.allow_interspersed_args
-    try:
-        _, _, order = parser.parse_args(args=list(args))
+    try:  # click's documented OptionParser.parse_args: (values, leftover args, order seen)
+        _, _, order = cmd.make_parser(ctx).parse_args(args=list(args))
     except click.UsageError:
         return  # the real parse says what is wrong
-    seen: dict[str, int] = {}
-    for param in order:
-        if isinstance(param, click.Option) and not param.multiple and not param.count:
-            seen[param.name] = seen.get(param.name, 0) + 1
-    twice = [p for p in cmd.get_params(ctx) if seen.get(p.name, 0) > 1]
+    seen = Counter(p.name for p in order if isinstance(p, click.Option) and not p.multiple and not p.count)
+    twice = [p for p in cmd.get_params(ctx) if seen[p.name] > 1]
     if twice:
         names = ", ".join("/".join(p.opts + p.secondary_opts) for p in twice)
         raise click.UsageError(f"{names} given more than once; click would keep the last and drop "
