@@ -116,6 +116,12 @@ def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
     assert "LIGGGHTS executable '/nonexistent/liggghts' was not found" in r.output
     assert "apt-get install -y liggghts" in r.output
     assert not out.exists()
+    not_a_program = tmp_path / "liggghts.txt"
+    not_a_program.write_text("not a program")
+    monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(not_a_program))
+    r, out = _simulate(tmp_path)
+    assert r.exit_code == 3 and f"'{not_a_program}' is not an executable file" in r.output
+    assert not out.exists()
 
 
 def test_existing_output_is_never_overwritten(fake_liggghts, tmp_path):

@@ -48,8 +48,10 @@ def find_liggghts(executable: str | None = None) -> str:
     name = executable or os.environ.get(ENV_BINARY) or "liggghts"
     path = shutil.which(name)
     if path is None:
+        where = (f"{name!r} is not an executable file" if os.sep in name and os.path.exists(name)
+                 else f"{name!r} was not found" + ("" if os.sep in name else " on PATH"))
         raise SimulationError(
-            f"LIGGGHTS executable {name!r} was not found on PATH. Install it with "
+            f"LIGGGHTS executable {where}. Install it with "
             "`apt-get install -y liggghts` (Debian package, LIGGGHTS-PUBLIC 3.8.0) or point "
             f"${ENV_BINARY} at the binary."
         )
