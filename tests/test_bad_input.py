@@ -42,6 +42,8 @@ def files(tmp_path_factory):
     (d / "twice.csv").write_text("C,E,G,rolling_friction_straw_straw\n0.2,0.5,0.03,0.2\n")
     (d / "fr.csv").write_text("angle_deg,pair,type\n80,straw-straw,static\n")  # tan 80 = 5.7 > 0.62
     (d / "part.toml").write_text("[campaign]\nname = \"part\"\n")
+    (d / "short.toml").write_text('[particles]\nclasses = [{name = "fines", mass_percent = 100, '
+                                  'mean_length_mm = 1, hollow_fraction = 0}]\n')  # a 2-sphere chain is 6.1 mm
     import cv2
     cv2.imwrite(str(d / "tiny.png"), np.full((8, 8), 200, np.uint8))
     pile = np.full((120, 200), 230, np.uint8)
@@ -75,6 +77,7 @@ CASES = [
     (["simulate", "--config", "{d}/invalid.toml"], 2, "is not valid TOML"),
     (["simulate", "--config", "{d}/outside.toml"], 2, "lies outside its design range [0.01, 0.2]"),
     (["simulate", "--config", "{d}/cycle_a.toml"], 2, "makes a cycle of configs"),
+    (["simulate", "--config", "{d}/short.toml"], 2, "is 6.1 mm, more than twice as long"),
     (["simulate", "--config", "{d}/base_num.toml"], 2, 'must be "embedded", "none" or the path'),
     (["config", "--config", "{d}/invalid.toml"], 2, "is not valid TOML"),
     (["measure", "{d}/missing.png"], 2, "does not exist"),

@@ -508,7 +508,7 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         raise ConfigError(f"campaign.target_sd_deg = {campaign.target_sd_deg:g} and campaign.target_n = "
                           f"{campaign.target_n} go together: the sd over n >= 2 repetitions of the physical "
                           "test (`strawcal measure` of their photos prints both), or 0 and 0 for an exact target.")
-    return Config(
+    config = Config(
         campaign=campaign,
         straw=straw,
         steel=steel,
@@ -521,6 +521,10 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         slurm=_build(Slurm, data.get("slurm", {}), "slurm"),
         source=source,
     )
+    if particles.model == "straw":
+        from .particles import check_chain_lengths  # particles imports this module
+        check_chain_lengths(config)
+    return config
 
 
 def default_config_text() -> str:

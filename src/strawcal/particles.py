@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .config import Config, Fidelity
+from .errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,37 @@ class StrawTemplate:
         return [f"{x:.9e} {y:.9e} {z:.9e} {self.radius_m:.9e}" for x, y, z in self.centres()]
 
 
+def chain_spheres(length_m: float, radius_m: float, spacing_m: float) -> int:
+    """Spheres in a chain whose tip-to-tip length, (n - 1) * spacing + 2 r, comes closest to
+    ``length_m``; at least two, as LIGGGHTS' multisphere needs.
+
+    >>> chain_spheres(0.045, 0.002, 0.0021), chain_spheres(0.0036, 0.002, 0.0024)
+    (21, 2)
+    """
+    return max(2, round((length_m - 2 * radius_m) / spacing_m) + 1)
+
+
+def check_chain_lengths(config: Config) -> None:
+    """A ConfigError when a class's chain at a full-size fidelity (``length_scale`` 1, as
+    ``standard``) would be more than twice the class's mean length: whole spheres round a
+    length, they must not double it. Reduced fidelities shrink the lengths on purpose, and
+    their rounding is theirs (the README's fidelity table)."""
+    r = config.particles.sphere_radius_mm * 1e-3
+    for fid in config.fidelities.values():
+        if fid.length_scale < 1.0:
+            continue
+        spacing = fid.sphere_spacing_ratio * 2.0 * r
+        for i, c in enumerate(config.particles.classes):
+            length = c.mean_length_mm * 1e-3 * fid.length_scale
+            chain = (chain_spheres(length, r, spacing) - 1) * spacing + 2 * r
+            if chain > 2 * length:
+                raise ConfigError(
+                    f"particles.classes[{i}] ({c.name!r}) is {c.mean_length_mm:g} mm long, but at fidelity "
+                    f"{fid.name} a chain of at least two spheres of {config.particles.sphere_radius_mm:g} mm "
+                    f"radius is {1e3 * chain:.3g} mm, more than twice as long. Use a smaller "
+                    "particles.sphere_radius_mm, or merge the class into a longer one.")
+
+
 def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
     """Templates of the size classes at a fidelity (lengths scaled by ``length_scale``).
 
@@ -64,8 +96,7 @@ def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
     bend = math.radians(config.particles.curvature_deg)
     out = []
     for c in config.particles.classes:
-        length = c.mean_length_mm * 1e-3 * fidelity.length_scale
-        n = max(2, round((length - 2 * r) / spacing) + 1)  # LIGGGHTS needs >= 2 spheres
+        n = chain_spheres(c.mean_length_mm * 1e-3 * fidelity.length_scale, r, spacing)
         share = c.mass_percent / 100.0
         if flat_rows == 1:  # "chain": one template per class
             out.append(StrawTemplate(c.name, n, r, spacing, share, (n - 1) * spacing + 2 * r,
