@@ -2,6 +2,8 @@
 
 Groups the finished runs under ``runs/<campaign>/runs/`` by fidelity and parameter point and
 prints per group the runs by status, the angle's mean +- sd over the seeds with its 95 % CI,
+how much one photo of one of its heaps would scatter (a view's two flanks, over seeds and
+azimuths: what a target measured on few photos of the physical test is exposed to),
 the equivalence verdict against the config's target (``strawcal.verdict``), the LIGGGHTS
 wall time per run and the fills' bulk density. Runs with at least two silhouette flanks
 steeper than 70 degrees (``strawcal.verdict.partly_standing``: a pile that partly stands,
@@ -78,6 +80,7 @@ def main() -> None:
         changed = ", ".join(f"{k}={v:g}" for k, v in point if defaults.get(k) != v) or "the defaults"
         changed += "".join(f", {d}" for d in differences)
         angles = [r["angle_deg"] for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None]
+        heaps = [r for r in runs if r["status"] == "ok" and r.get("angle_deg") is not None and not partly_standing(r)]
         walls = [r["wall_time_s"] for r in runs if r.get("wall_time_s")]
         status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
         wall = f"; wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
@@ -90,6 +93,8 @@ def main() -> None:
             print(f"  {angles[0]:.2f} deg (n = 1)")
         if len(angles) > 1:
             print(f"  angles: {', '.join(f'{x:.2f}' for x in angles)}; sd {statistics.stdev(angles):.2f} deg")
+            if photos := _photo_spread([r for r in runs if r in heaps]):
+                print("  " + photos)
         walled = [r for r in runs if partly_standing(r)]
         if walled:
             print(f"  partly standing (2 or more flanks above 70 deg): {len(walled)} of {len(angles)} runs "
@@ -102,6 +107,20 @@ def main() -> None:
         print(line)
     for run_dir, why in blown:
         print(f"recorded ok but blew up, counted unstable above: {run_dir}: {why}")
+
+
+def _photo_spread(heaps: list[dict]) -> str:
+    """How much one photo of one heap scatters, from the stored silhouettes of heaps at one
+    point: the sd of a view's mean flank (a side photo sees two flanks) and of one flank, over
+    all views of all heaps, so seed and azimuth both count. "" without two heaps with views."""
+    views = [[v for v in (r.get("image") or {}).get("views") or [] if "left_deg" in v] for r in heaps]
+    views = [vs for vs in views if vs]
+    if len(views) < 2:
+        return ""
+    photos = [(v["left_deg"] + v["right_deg"]) / 2 for vs in views for v in vs]
+    flanks = [v[side] for vs in views for v in vs for side in ("left_deg", "right_deg")]
+    return (f"one photo of one heap (a view's two flanks): sd {statistics.stdev(photos):.2f} deg over "
+            f"{len(photos)} views of {len(views)} heaps; one flank: sd {statistics.stdev(flanks):.2f} deg")
 
 
 def _compared(groups: dict[tuple, list[dict]], defaults: dict, min_runs: int) -> list[str]:

@@ -288,3 +288,28 @@ def test_stored_runs_compares_a_probe_with_the_plain_runs_across_folders(tmp_pat
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "dt025"), str(tmp_path / "none")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and f"no runs in {tmp_path / 'none'}" in r.stderr
+
+
+def test_stored_runs_says_how_much_one_photo_of_a_heap_scatters(tmp_path):
+    """The sd of a view's mean flank and of one flank over all views of a point's heaps (a
+    partly standing lump left out), checked against statistics.stdev."""
+    import statistics
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "stored_runs.py"
+    piles = {1: [(30.0, 34.0), (36.0, 40.0)], 2: [(28.0, 30.0), (44.0, 38.0)], 3: [(80.0, 20.0), (85.0, 25.0)]}
+    for seed, views in piles.items():
+        (tmp_path / f"seed{seed}").mkdir()
+        image = {"views": [{"left_deg": a, "right_deg": b} for a, b in views]}
+        (tmp_path / f"seed{seed}" / "result.json").write_text(json.dumps(
+            {"fidelity": "standard", "parameters": {}, "status": "ok", "seed": seed, "image": image,
+             "angle_deg": statistics.fmean(x for v in views for x in v)}))
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    heaps = [piles[1], piles[2]]  # seed 3 has two flanks above 70 deg: a lump
+    photos = [(a + b) / 2 for views in heaps for a, b in views]
+    flanks = [x for views in heaps for v in views for x in v]
+    assert (f"one photo of one heap (a view's two flanks): sd {statistics.stdev(photos):.2f} deg over 4 views "
+            f"of 2 heaps; one flank: sd {statistics.stdev(flanks):.2f} deg") in r.stdout, r.stdout
