@@ -22,14 +22,13 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from strawcal.config import DEFAULT_FLANK_BAND as DEFAULT_BAND
 from strawcal.dump import read_dump
 from strawcal.errors import InputError
 from strawcal.render import measure_views
 from strawcal.runner import LOG_NAME, stored_instability
 from strawcal.store import stored_results
 from strawcal.verdict import partly_standing
-
-DEFAULT_BAND = (0.2, 0.8)
 
 
 def _band(text: str) -> tuple[float, float]:

@@ -173,7 +173,8 @@ def main():
     diffs, set1, set2 = [], [], []
     for r in ok:
         snap = read_dump(Path(r["run_dir"]) / "final.dump")
-        v2 = measure_views(snap, None, n_views=fid.n_views, azimuth_offset_deg=90.0 / fid.n_views)
+        v2 = measure_views(snap, None, n_views=fid.n_views, azimuth_offset_deg=90.0 / fid.n_views,
+                           band=cfg.flank_band)
         v1 = r["image"]["angle_deg"]
         if v1 is not None and v2["angle_deg"] is not None:
             set1.append(v1)
@@ -190,7 +191,7 @@ def main():
     errs = []
     for true in (30.0, 35.0, 40.0, 45.0, 50.0):
         snap = synthetic_cone(true, 40 * r_sph, r_sph, rng)
-        got = measure_views(snap, None, n_views=fid.n_views)["angle_deg"]
+        got = measure_views(snap, None, n_views=fid.n_views, band=cfg.flank_band)["angle_deg"]
         errs.append(got - true)
         print(f"     {true:4.1f} deg -> {got:6.2f} deg (error {got - true:+.2f})")
     print(f"   extractor error: mean {statistics.mean(errs):+.2f} deg, sd {sd(errs):.2f} deg (n = {len(errs)})")

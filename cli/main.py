@@ -303,13 +303,15 @@ def _band(text):
               show_default=True, help="Threshold method (isodata: the paper's iterative method).")
 @click.option("--polarity", type=click.Choice(["auto", "dark", "light"]), default="auto",
               show_default=True, help="Is the pile darker or lighter than the background?")
-@click.option("--band", default="0.2,0.8", show_default=True,
-              help="Height band of the flank fit, as fractions of the pile height.")
+@click.option("--band", default=None, metavar="LOW,HIGH",
+              help="Height band of the flank fit, as fractions of the pile height (default: the "
+                   "config's campaign.flank_band_low/high, 0.2,0.8, the band the simulations fit).")
 @click.option("--base-row", type=int, default=None, help="Row of the base line (default: found).")
 @click.option("--overlay", type=click.Path(), default=None,
               help="Write a PNG with the mask, boundary, fitted lines and angles (several images: "
                    "an existing folder, one PNG per image).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@config_options
 @command
 def measure(opts):
     """Measure the repose angle of a pile in side photos: one photo per repetition of the
@@ -326,7 +328,11 @@ def measure(opts):
         raise InputError(f"--overlay {overlay}: with {len(images)} images give an existing folder "
                          "(one overlay PNG per image is written there)")
     _refuse_repeated_photos(images, overlay)
-    roi, band = _roi(opts["roi"]), _band(opts["band"])
+    cfg, _ = load(opts)
+    if opts["band"] is not None and (opts["config_path"] or opts["sets"]):
+        raise ConfigError("--band beside --config or --set: give the band once, with --band or as "
+                          "campaign.flank_band_low/high in the config (the simulations read it there)")
+    roi, band = _roi(opts["roi"]), (_band(opts["band"]) if opts["band"] is not None else cfg.flank_band)
     measured = []
     for image in images:  # every photo is measured before any overlay is written
         img = read_image(image)
@@ -361,6 +367,7 @@ def measure(opts):
                    + (f"; height {res.height_mm:.1f} mm, base {res.base_width_mm:.1f} mm"
                       if res.height_mm is not None else f"; height {res.height_px} px")
                    + (f"; overlay {out_png}" if out_png else ""))
+    click.echo(f"flank fit over {100 * band[0]:g}-{100 * band[1]:g} % of the pile height")
     if target is not None:
         click.echo(f"target: {target['mean_deg']:.2f} +- {target['sd_deg']:.2f} deg (n = {target['n']}, "
                    f"95 % CI {target['ci95_deg'][0]:.2f}-{target['ci95_deg'][1]:.2f} deg); in the config: "

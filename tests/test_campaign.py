@@ -523,3 +523,39 @@ def test_two_density_matches_at_once_run_the_fills_once(tmp_path, monkeypatch):
     assert len(out) == 2 and out[0] == out[1] and out[0].mode == "bulk-matched"
     assert abs(out[0].bulk_density_kg_m3 - 45.82) <= 0.03 * 45.82
     assert len(calls(state)) == 2 * len(out[0].steps)  # one match's fills, not two
+
+
+def test_the_config_flank_band_is_the_band_simulations_and_measure_fit(tmp_path, monkeypatch):
+    """campaign.flank_band_low/high reach the silhouettes' fit (result.json says which band,
+    and its inputs record it), change the run id only when off the 20-80 % default (older
+    runs keep theirs), and are what `strawcal measure --config` fits a photo with."""
+    from strawcal.config import load_config
+    from strawcal.deck import RunSpec, run_id_for, run_inputs
+
+    _use_fake_liggghts(tmp_path, monkeypatch)
+    band = ["--set", "campaign.flank_band_low=0.5", "--set", "campaign.flank_band_high=1.0"]
+    results = {}
+    for name, extra in (("plain", []), ("upper", band)):
+        r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--out", str(tmp_path / name),
+                                      "--set", 'material.straw.density_mode="particle"', *extra])
+        assert r.exit_code == 0, r.output
+        results[name] = json.loads((tmp_path / name / "result.json").read_text())
+    assert "20-80 % band" in results["plain"]["image"]["method"]
+    assert "50-100 % band" in results["upper"]["image"]["method"]
+    assert results["plain"]["inputs"]["flank_band"] == [0.2, 0.8]
+    assert results["upper"]["inputs"]["flank_band"] == [0.5, 1.0]
+    plain = load_config(overrides={"material.straw.density_mode": "particle"})
+    upper = load_config(overrides={"material.straw.density_mode": "particle", "campaign.flank_band_low": 0.5,
+                                   "campaign.flank_band_high": 1.0})
+    assert "flank_band" not in run_inputs(plain, "tiny", hashed=True)
+    spec = RunSpec(parameters={}, seed=1, fidelity="tiny")
+    assert run_id_for(plain, spec, "3.8.0") != run_id_for(upper, spec, "3.8.0")
+    # measure fits a photo with the config's band, as --band would
+    view = sorted((tmp_path / "upper" / "views").glob("view_*.png"))[0]
+    cfg = tmp_path / "band.toml"
+    cfg.write_text("[campaign]\nflank_band_low = 0.5\nflank_band_high = 1.0\n")
+    by_config = CliRunner().invoke(main, ["measure", str(view), "--config", str(cfg), "--json"])
+    by_option = CliRunner().invoke(main, ["measure", str(view), "--band", "0.5,1", "--json"])
+    assert by_config.exit_code == 0 and by_option.exit_code == 0, by_config.output + by_option.output
+    assert json.loads(by_config.output) == json.loads(by_option.output)
+    assert json.loads(by_config.output)["band"] == [0.5, 1.0]

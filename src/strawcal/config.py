@@ -22,6 +22,8 @@ from .errors import ConfigError
 from .space import Factor, ParameterSpace
 
 DEFAULT_CONFIG_NAME = "wheat_straw.toml"
+# the height band of a flank's line fit, as fractions of the pile height (photos and silhouettes)
+DEFAULT_FLANK_BAND = (0.2, 0.8)
 
 
 def _num(lo: float | None = None, hi: float | None = None, *, integer: bool = False,
@@ -156,6 +158,10 @@ class Campaign:
     # which measured angle is a run's response: "image" (silhouettes measured like photos)
     # or "profile" (radial surface profiles from positions; less seed scatter, lower values)
     angle_method: str = field(default="image", metadata=_choice("image", "profile"))
+    # the height band of the silhouettes' flank fit, as fractions of the pile height: fit the
+    # lab's photos with the same band (`strawcal measure --config` takes it from here)
+    flank_band_low: float = field(default=DEFAULT_FLANK_BAND[0], metadata=_num(0, 1))
+    flank_band_high: float = field(default=DEFAULT_FLANK_BAND[1], metadata=_num(0, 1, lo_open=True))
     # Bayesian optimisation: factors to calibrate when no PB screening is at hand
     bo_factors: str = field(default="C,E,G", metadata={"kind": "codes"})
     bo_budget: int = field(default=40, metadata=_num(5, 10000, integer=True))
@@ -289,6 +295,11 @@ class Config:
     density_matched_for: str = ""
     # the resolved TOML document (base and changes merged, overrides applied)
     document: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def flank_band(self) -> tuple[float, float]:
+        """The height band of the flank fit, (low, high) fractions of the pile height."""
+        return self.campaign.flank_band_low, self.campaign.flank_band_high
 
     def target(self):
         """The target angle with its own uncertainty (``strawcal.verdict.Target``)."""
@@ -504,6 +515,10 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
                           " set material.straw.bulk_density_kg_m3 (kg/m3, > 0), or use"
                           " density_mode = 'particle'.")
     campaign = _build(Campaign, data.get("campaign", {}), "campaign")
+    if campaign.flank_band_low >= campaign.flank_band_high:
+        raise ConfigError(f"campaign.flank_band_low = {campaign.flank_band_low:g} must lie below "
+                          f"campaign.flank_band_high = {campaign.flank_band_high:g} (fractions of the pile "
+                          "height, for example 0.2 and 0.8). Swap or correct them.")
     if (campaign.target_n >= 2) != (campaign.target_sd_deg > 0) or campaign.target_n == 1:
         raise ConfigError(f"campaign.target_sd_deg = {campaign.target_sd_deg:g} and campaign.target_n = "
                           f"{campaign.target_n} go together: the sd over n >= 2 repetitions of the physical "

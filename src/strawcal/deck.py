@@ -22,7 +22,7 @@ import jinja2
 
 from . import __version__
 from .cohesion import effective_modulus, effective_radius, sjkr_energy_density
-from .config import Config, Fidelity
+from .config import DEFAULT_FLANK_BAND, Config, Fidelity
 from .errors import ConfigError
 from .particles import StrawTemplate, straw_templates, tube_stl
 
@@ -272,10 +272,12 @@ def render_deck(ctx: dict[str, Any]) -> str:
 def run_inputs(config: Config, fidelity: str, *, hashed: bool = False) -> dict[str, Any]:
     """The config's part in a run besides its parameters and seed: the fidelity's physics,
     materials, apparatus, contact law, particle model and angle method (result.json's
-    ``inputs``, so that a stored run says what it simulated). ``hashed``: as the run id
-    hashes them, without the options that are off (no rest checkpoints, straight straw),
-    so that runs from before those options keep their ids."""
+    ``inputs``, so that a stored run says what it simulated, and how its angle was fitted).
+    ``hashed``: as the run id hashes them, without the options that are off or at their
+    defaults (no rest checkpoints, straight straw, the 20-80 % flank band), so that runs from
+    before those options keep their ids."""
     fid = config.fidelity(fidelity)
+    band = {} if hashed and config.flank_band == DEFAULT_FLANK_BAND else {"flank_band": list(config.flank_band)}
     return {
         "fidelity": fid.physics() if hashed else
         {k: v for k, v in asdict(fid).items() if k not in fid.OUTPUT_FIELDS},
@@ -283,6 +285,7 @@ def run_inputs(config: Config, fidelity: str, *, hashed: bool = False) -> dict[s
         "apparatus": asdict(config.apparatus), "contact": asdict(config.contact),
         "particles": config.particles.physics() if hashed else asdict(config.particles),
         "angle_method": config.campaign.angle_method,
+        **band,
     }
 
 

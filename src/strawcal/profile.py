@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .config import DEFAULT_FLANK_BAND
 from .errors import InputError, MeasurementError
 from .store import atomic_write_bytes
 
@@ -144,7 +145,7 @@ def _fit_flank(xs: np.ndarray, ys: np.ndarray, side: str) -> FlankFit:
 
 def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = None,
                     method: str = "isodata", polarity: str = "auto",
-                    band: tuple[float, float] = (0.2, 0.8), base_row: int | None = None,
+                    band: tuple[float, float] = DEFAULT_FLANK_BAND, base_row: int | None = None,
                     mm_per_px: float | None = None, reference_mm: float | None = None,
                     min_speck_px: int | None = None) -> ProfileResult:
     """Measure the repose angle of the pile in ``img`` (see the module docstring).

@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .config import DEFAULT_FLANK_BAND
 from .dump import Snapshot
 from .errors import MeasurementError
 from .profile import draw_overlay, extract_profile, write_png
@@ -50,7 +51,7 @@ def silhouette(snapshot: Snapshot, azimuth_deg: float, mm_per_px: float,
 
 def measure_views(snapshot: Snapshot, out_dir: Path | None, *, n_views: int = 4,
                   mm_per_px: float | None = None, azimuth_offset_deg: float = 0.0,
-                  band: tuple[float, float] = (0.2, 0.8)) -> dict:
+                  band: tuple[float, float] = DEFAULT_FLANK_BAND) -> dict:
     """Render ``n_views`` silhouettes, measure both flanks of each; mean and spread of flanks.
 
     The views lie at ``azimuth_offset_deg + 180 i / n_views``; an offset of half a step

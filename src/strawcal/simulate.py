@@ -211,8 +211,8 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
         try:
             _weigh_fill(result, out, ctx, config.straw.density_kg_m3)
             if spec.phase != "pack":
-                _measure(result, out, ctx, fid, render_views, config.campaign.angle_method)
-                _measure_checkpoints(result, out, ctx, fid, render_views)
+                _measure(result, out, ctx, fid, render_views, config.campaign.angle_method, config.flank_band)
+                _measure_checkpoints(result, out, ctx, fid, render_views, config.flank_band)
         except StrawcalError as exc:
             result.status, result.reason = "failed", f"measurement failed: {exc}"
     if ("done" in outcome.phases or rested) and spec.phase != "pack":
@@ -248,7 +248,7 @@ def _weigh_fill(result: RunResult, out: Path, ctx: dict[str, Any], particle_dens
 
 
 def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool,
-             method: str = "image") -> None:
+             method: str, band: tuple[float, float]) -> None:
     final = read_dump(out / "final.dump")
     filled = read_dump(out / "filled.dump")
     result.n_particles = len(final)
@@ -264,7 +264,7 @@ def _measure(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_view
     result.profile["n_particles_filled"] = len(filled)
     if render_views:
         from .render import measure_views  # OpenCV only when views are wanted
-        result.image = measure_views(final, out / "views", n_views=fid.n_views)
+        result.image = measure_views(final, out / "views", n_views=fid.n_views, band=band)
     wall_deg = result.image.get("angle_deg") if result.image else None
     if is_standing(shape_final, shape_filled, ctx["cylinder_radius"], wall_deg):
         result.status = "standing"
@@ -294,7 +294,8 @@ def _timed_out_resting_on(outcome, ctx: dict[str, Any]) -> bool:
             and ctx.get("phase") != "pack")
 
 
-def _measure_checkpoints(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool) -> None:
+def _measure_checkpoints(result: RunResult, out: Path, ctx: dict[str, Any], fid, render_views: bool,
+                         band: tuple[float, float]) -> None:
     """Measure the pile at each rest checkpoint (``rest_K.dump``) as ``_measure`` measures the
     final pile: the image angle of the same views (no pictures kept) and the profile angle."""
     lifted = result.phases.get("lifted", {}).get("step")
@@ -322,7 +323,7 @@ def _measure_checkpoints(result: RunResult, out: Path, ctx: dict[str, Any], fid,
         entry["profile_angle_deg"] = prof.angle_deg if math.isfinite(prof.angle_deg) else None
         if render_views:
             from .render import measure_views
-            image = measure_views(snap, None, n_views=fid.n_views)
+            image = measure_views(snap, None, n_views=fid.n_views, band=band)
             entry.update(image_angle_deg=image.get("angle_deg"), image_sd_deg=image.get("sd_deg"),
                          image=image)
         result.rest_checkpoints.append(entry)
