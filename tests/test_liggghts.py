@@ -420,3 +420,19 @@ def test_jobs_throughput_benchmark_reads_the_step_rates_of_real_runs(liggghts):
     rates = [float(alone), *map(float, side.split(" and "))]
     assert len(rates) == 3 and all(x > 100 for x in rates), r.stdout  # the same steps in each run
     assert "throughput of two at a time against one" in r.stdout
+
+
+def test_flexible_stems_reads_what_the_real_binary_offers(liggghts):
+    """benchmarks/flexible_stems.py on the real binary: bonds hold their pitch only with the
+    molecule exclusion, angle styles are refused, and the beam figures the README quotes."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "flexible_stems.py"
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "with neigh_modify exclude molecule: pitch 2.100 mm" in r.stdout
+    without = next(ln for ln in r.stdout.splitlines() if "without neigh_modify" in ln)
+    assert float(without.split("pitch")[1].split("mm")[0]) > 3.0, without  # pushed apart
+    assert "angle_style harmonic refused: True" in r.stdout
+    assert "bends 2.33 um" in r.stdout and "35 times shorter" in r.stdout
