@@ -93,7 +93,7 @@ def main() -> None:
             print(f"  {angles[0]:.2f} deg (n = 1)")
         if len(angles) > 1:
             print(f"  angles: {', '.join(f'{x:.2f}' for x in angles)}; sd {statistics.stdev(angles):.2f} deg")
-            if photos := _photo_spread([r for r in runs if r in heaps]):
+            if photos := _photo_spread(heaps):
                 print("  " + photos)
         walled = [r for r in runs if partly_standing(r)]
         if walled:

@@ -72,7 +72,7 @@ def check_chain_lengths(config: Config) -> None:
         spacing = fid.sphere_spacing_ratio * 2.0 * r
         for i, c in enumerate(config.particles.classes):
             length = c.mean_length_mm * 1e-3 * fid.length_scale
-            chain = (chain_spheres(length, r, spacing) - 1) * spacing + 2 * r
+            chain = (chain_spheres(length, r, spacing) - 1) * spacing + 2 * r  # tip to tip
             if chain > 2 * length:
                 raise ConfigError(
                     f"particles.classes[{i}] ({c.name!r}) is {c.mean_length_mm:g} mm long, but at fidelity "
@@ -97,16 +97,17 @@ def straw_templates(config: Config, fidelity: Fidelity) -> list[StrawTemplate]:
     out = []
     for c in config.particles.classes:
         n = chain_spheres(c.mean_length_mm * 1e-3 * fidelity.length_scale, r, spacing)
+        tip_to_tip = (n - 1) * spacing + 2 * r
         share = c.mass_percent / 100.0
         if flat_rows == 1:  # "chain": one template per class
-            out.append(StrawTemplate(c.name, n, r, spacing, share, (n - 1) * spacing + 2 * r,
+            out.append(StrawTemplate(c.name, n, r, spacing, share, tip_to_tip,
                                      curvature_rad=bend))
             continue
         for shape, rows, fraction in (("hollow", 1, c.hollow_fraction),
                                       ("flat", flat_rows, 1.0 - c.hollow_fraction)):
             if fraction > 0:
                 out.append(StrawTemplate(f"{c.name}_{shape}", n * rows, r, spacing,
-                                         share * fraction, (n - 1) * spacing + 2 * r, rows, bend))
+                                         share * fraction, tip_to_tip, rows, bend))
     return out
 
 
