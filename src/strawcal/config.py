@@ -691,7 +691,7 @@ def parse_value(text: str) -> Any:
         return text  # left as a string; validation rejects it where a number is required
 
 
-_FACTOR_KEYS = set(ParameterSpace.KNOWN) | {c for c, _, _ in ParameterSpace.KNOWN.values()}
+_FACTOR_KEYS = set(ParameterSpace.code_of_key())
 
 
 def split_sets(values: tuple[str, ...] | list[str],

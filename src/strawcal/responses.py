@@ -42,8 +42,7 @@ CODED_SUFFIXES = ("c", "_coded")
 def _classify(columns, space: ParameterSpace, path: Path) -> dict[str, tuple[str, str]]:
     """column -> (kind, code) with kind "natural", "coded", "angle" or "other"; an unknown
     column, or two columns for the same factor and kind, is an error naming them."""
-    known = {**{n: c for n, (c, _, _) in ParameterSpace.KNOWN.items()},
-             **{c: c for c, _, _ in ParameterSpace.KNOWN.values()}}
+    known = ParameterSpace.code_of_key()
     out: dict[str, tuple[str, str]] = {}
     seen: dict[tuple[str, str], str] = {}
     for col in columns:

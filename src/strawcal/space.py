@@ -69,6 +69,13 @@ class ParameterSpace:
     LOW_EXCLUDED = frozenset({"restitution_straw_straw", "restitution_straw_steel"})
 
     @classmethod
+    def code_of_key(cls) -> dict[str, str]:
+        """Every known factor name and code -> its code (``"jkr_surface_energy"`` and ``"G"``
+        -> ``"G"``): the keys a config, a ``--set`` or a table column may name a factor by."""
+        return {**{n: c for n, (c, _, _) in cls.KNOWN.items()},
+                **{c: c for c, _, _ in cls.KNOWN.values()}}
+
+    @classmethod
     def known_name(cls, key: str) -> str | None:
         """The factor name of a code or name (``"G"`` -> ``"jkr_surface_energy"``), else None."""
         if key in cls.KNOWN:

@@ -141,7 +141,7 @@ def predict_points(model: TrainedBP, *, assignments: list[str] = (),
     from ..config import parse_value
     from ..space import ParameterSpace
 
-    code_of = {n: c for n, (c, _, _) in ParameterSpace.KNOWN.items()}
+    code_of = ParameterSpace.code_of_key()
     if csv_path and assignments:
         raise InputError("give either NAME=VALUE points or --csv, not both")
     if csv_path:
