@@ -208,11 +208,13 @@ class OnceGroup(_Once, click.Group):
 
 def refuse_repeated(cmd: click.Command, ctx: click.Context, args: list[str]) -> None:
     """A usage error when an option that takes one value (or a flag, either spelling) appears
-    more than once: `--factors C,E,G --factors C,E` ran C,E and dropped C,E,G unsaid."""
+    more than once: `--factors C,E,G --factors C,E` ran C,E and dropped C,E,G unsaid; or when
+    an option or argument is given an empty value: `--out ''` fell back to the default folder,
+    `--responses ''` simulated instead of replaying, `--factors ''` searched the default ones."""
     if ctx.resilient_parsing:
         return
     try:  # click's documented OptionParser.parse_args: (values, leftover args, order seen)
-        _, _, order = cmd.make_parser(ctx).parse_args(args=list(args))
+        values, _, order = cmd.make_parser(ctx).parse_args(args=list(args))
     except click.UsageError:
         return  # the real parse says what is wrong
     seen = Counter(p.name for p in order if isinstance(p, click.Option) and not p.multiple and not p.count)
@@ -221,6 +223,14 @@ def refuse_repeated(cmd: click.Command, ctx: click.Context, args: list[str]) -> 
         names = ", ".join("/".join(p.opts + p.secondary_opts) for p in twice)
         raise click.UsageError(f"{names} given more than once; click would keep the last and drop "
                                "the others unsaid. Give it once.", ctx)
+    for p in cmd.get_params(ctx):
+        given = values.get(p.name)
+        given = given if isinstance(given, list | tuple) else [given]
+        if any(isinstance(v, str) and not v.strip() for v in given):
+            fix = ("give one, or leave the option out for its default" if isinstance(p, click.Option)
+                   else "name a real one")
+            raise click.UsageError(f"{'/'.join(p.opts) if isinstance(p, click.Option) else p.human_readable_name}"
+                                   f" is given an empty value; {fix}.", ctx)
 
 
 @click.group(cls=OnceGroup, epilog=EPILOG, context_settings={"help_option_names": ["-h", "--help"]})

@@ -72,6 +72,15 @@ def files(tmp_path_factory):
 CASES = [
     # (args, exit code, message fragment); {d} is the folder of the files above
     (["simulate", "--fidelity", "nope"], 2, "unknown fidelity 'nope'"),
+    # an empty value is refused, never taken for the default (`--responses ''` simulated)
+    (["simulate", "--out", ""], 2, "--out is given an empty value; give one, or leave the option out"),
+    (["run-pb", "--responses", "", "--out", "{d}/out9"], 2, "--responses is given an empty value"),
+    (["calibrate", "--factors", " ", "--name", "c1"], 2, "--factors is given an empty value"),
+    (["campaign", "--executor", "dask", "--scheduler", "", "--name", "c2"], 2,
+     "--scheduler is given an empty value"),
+    (["measure", ""], 2, "IMAGE... is given an empty value; name a real one"),
+    (["materials", "list", "--db", ""], 2, "--db is given an empty value"),
+    (["materials", "add", "--from-campaign", "{d}/emptydir", "--name", ""], 2, "--name is given an empty value"),
     (["simulate", "--set", "G=abc"], 2, "not a finite number"),
     (["simulate", "--config", "{d}/missing.toml"], 2, "does not exist"),
     (["simulate", "--config", "{d}/invalid.toml"], 2, "is not valid TOML"),
