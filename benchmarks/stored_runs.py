@@ -71,7 +71,7 @@ def main() -> None:
             blown.append((f.parent, why))
             r = {**r, "status": "unstable", "angle_deg": None}
         point = tuple(sorted((k, round(v, 6)) for k, v in r["parameters"].items()))
-        groups[(r["fidelity"], point, _differences(r, f.parent, cfg))].append(r)
+        groups[(r["fidelity"], point, input_differences(r, f.parent, cfg))].append(r)
     defaults = {k: round(v, 6) for k, v in cfg.space.defaults().items()}
     tol = cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
     for (fid, point, differences), runs in sorted(groups.items(), key=lambda g: (g[0][0], -len(g[1]))):
@@ -152,7 +152,7 @@ def _compared(groups: dict[tuple, list[dict]], defaults: dict, min_runs: int) ->
     return lines
 
 
-def _differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:
+def input_differences(run: dict, run_dir: Path, cfg) -> tuple[str, ...]:
     """What the run simulated otherwise than the config says, as "key value (not value)":
     from result.json's ``inputs`` (every config value that shapes a run), or, for a run
     stored before it recorded them, from its deck (lift speed and contact law only). A key

@@ -170,13 +170,8 @@ def test_band_sensitivity_refits_stored_heaps_per_band(tmp_path):
 
     rng = np.random.default_rng(7)
     for name, status, shallow in (("seed1", "ok", 25.0), ("seed2", "ok", 28.0), ("seed3", "standing", 25.0)):
-        pile = _two_slope_pile(rng, shallow_deg=shallow)
         (tmp_path / name).mkdir()
-        rows = "\n".join(f"{i + 1} {x:.6e} {y:.6e} {z:.6e} {rad:.6e}" for i, (x, y, z, rad) in
-                         enumerate(zip(pile["x"], pile["y"], pile["z"], pile["radius"], strict=True)))
-        (tmp_path / name / "final.dump").write_text(
-            f"ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{len(pile)}\nITEM: BOX BOUNDS ff ff ff\n"
-            f"-1 1\n-1 1\n0 1\nITEM: ATOMS id x y z radius\n{rows}\n")
+        _write_dump(tmp_path / name / "final.dump", _two_slope_pile(rng, shallow_deg=shallow))
         (tmp_path / name / "result.json").write_text(json.dumps(
             {"fidelity": "standard", "status": status, "angle_deg": 35.0 if status == "ok" else None,
              "inputs": {"fidelity": {"n_views": 4}}}))
@@ -190,6 +185,68 @@ def test_band_sensitivity_refits_stored_heaps_per_band(tmp_path):
     assert float(lower.split("|")[3].split("deg")[0]) < -3.0, lower  # below 20-80 %, paired
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "none")], capture_output=True, text=True)
     assert r.returncode == 2 and "no runs in" in r.stderr and "Traceback" not in r.stderr
+
+
+def _write_dump(path, pile) -> None:
+    """A LIGGGHTS-style final.dump of a Snapshot's spheres."""
+    rows = "\n".join(f"{i + 1} {x:.6e} {y:.6e} {z:.6e} {rad:.6e}" for i, (x, y, z, rad) in
+                     enumerate(zip(pile["x"], pile["y"], pile["z"], pile["radius"], strict=True)))
+    path.write_text(f"ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n{len(pile)}\nITEM: BOX BOUNDS ff ff ff\n"
+                    f"-1 1\n-1 1\n0 1\nITEM: ATOMS id x y z radius\n{rows}\n")
+
+
+def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
+    """benchmarks/probe_record.py: one row per run, heaps judged with the partly and wholly
+    standing columns counted, a profile-only run re-rendered from its dump (or left without
+    an image angle when it has none), rows of a vanished folder kept, a plot drawn."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    def store(folder, seed, **result):
+        (folder / f"seed{seed}").mkdir(parents=True)
+        (folder / f"seed{seed}" / "result.json").write_text(json.dumps(
+            {"fidelity": "standard", "parameters": {"jkr_surface_energy": 0.12}, "seed": seed,
+             "run_id": f"id{seed}", "inputs": {"fidelity": {"n_views": 4}}, **result}))
+
+    a, b = tmp_path / "probe_a", tmp_path / "probe_b"
+    store(a, 1, status="ok", angle_deg=36.0, angle_method="image", image={"views": []})
+    store(a, 2, status="ok", angle_deg=40.0, angle_method="image", image={"views": []})
+    store(a, 3, status="ok", angle_deg=55.0, angle_method="image", image={"n_flanks": 4, "views": [
+        {"left_deg": 20.0, "right_deg": 84.0}, {"left_deg": 77.0, "right_deg": 31.0}]})
+    store(a, 4, status="standing", angle_deg=None)
+    store(b, 1, status="ok", angle_deg=27.0, angle_method="profile")
+    _write_dump(b / "seed1" / "final.dump", _two_slope_pile(np.random.default_rng(11)))
+    store(b, 2, status="ok", angle_deg=26.0, angle_method="profile")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
+    record, plot = tmp_path / "rec.csv", tmp_path / "p.png"
+    r = subprocess.run([sys.executable, str(script), str(a), str(b), "--record", str(record), "--plot", str(plot)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "recorded 6 runs of 2 folders" in r.stdout and "probe_a: 4 runs (ok 3, standing 1)" in r.stdout
+    assert "jkr_surface_energy=0.12" in r.stdout
+    # two heaps, one partly standing and one standing column: rejected, the lump not in the mean
+    assert "REJECTED: 38.00 +- 2.83 deg over 2 seeds, 95 % CI 12.59-63.41 deg" in r.stdout, r.stdout
+    rows = {(x["probe"], x["run"]): x for x in __import__("csv").DictReader(record.open())}
+    assert len(rows) == 6 and rows[("probe_a", "seed3")]["partly_standing"] == "True"
+    rendered = rows[("probe_b", "seed1")]
+    assert rendered["angle_source"] == "re-rendered from final.dump (stored as profile 27.00 deg)"
+    assert 28.0 < float(rendered["angle_deg"]) < 47.0  # the two-slope pile's 20-80 % band
+    assert rows[("probe_b", "seed2")]["angle_deg"] == "" and "profile only" in rows[("probe_b", "seed2")]["angle_source"]
+    assert "probe_b: 2 runs (ok 2)" in r.stdout and "(n = 1: no interval)" in r.stdout
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the folder of probe_b is gone; collecting probe_a again keeps b's rows and replaces a's
+    shutil.rmtree(b)
+    r = subprocess.run([sys.executable, str(script), str(a), "--record", str(record)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "recorded 4 runs of 1 folders in" in r.stdout and "(6 rows in all)" in r.stdout
+    assert "probe_b: 2 runs (ok 2)" in r.stdout
+    record.write_text("probe,angle\nx,1\n")
+    r = subprocess.run([sys.executable, str(script), "--record", str(record)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 2 and "its columns are not a probe record's" in r.stderr and "Traceback" not in r.stderr
 
 
 class _Html(HTMLParser):

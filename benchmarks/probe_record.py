@@ -1,0 +1,227 @@
+"""A lasting record of probe runs (``strawcal simulate --out PROBE/seedN``), with a summary
+per probe and a forest plot of the probes against the target.
+
+``runs/`` is not committed and does not outlive every machine, yet the case that no tested
+setting reaches the target at standard rests on some fifty runs of 15-50 minutes each. This
+keeps one CSV row per finished run (``benchmarks/records/standard_probes.csv``): the probe (its
+folder's name), the seed, the status and reason, the image angle (re-rendered from the run's
+``final.dump`` where older code stored the profile angle only), whether it partly stood
+(``strawcal.verdict.partly_standing``) and with how many flanks steeper than 70 degrees, the
+fill's and the particles' density, the wall time, the parameters off the embedded defaults
+and the inputs off the embedded config (``stored_runs.py``'s comparison), the run id and the
+LIGGGHTS version. Collecting a folder again replaces its rows run by run; rows of folders
+that are gone stay. A run recorded ok whose log shows a blow-up by today's rules
+(``strawcal.runner.stored_instability``) is recorded unstable.
+
+From the whole record it prints per probe the runs by status, the heaps' mean +- sd with
+their 95 % CI, the difference from the target and the equivalence verdict
+(``strawcal.verdict.equivalence_verdict``: partly standing and standing columns counted,
+not in the mean), and with ``--plot`` draws each probe's heaps, their mean and 95 % CI beside
+the target and its tolerance. Usage:
+
+    python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
+        [--fidelity standard] [--config F] [--plot benchmarks/records/standard_probes.png]
+"""
+
+import argparse
+import csv
+import json
+import statistics
+from collections import Counter
+from pathlib import Path
+
+from stored_runs import input_differences
+
+from strawcal.config import DEFAULT_FLANK_BAND, load_config
+from strawcal.dump import read_dump
+from strawcal.errors import InputError
+from strawcal.geometric import wall_flanks
+from strawcal.render import measure_views
+from strawcal.runner import LOG_NAME, stored_instability
+from strawcal.store import FINISHED_OK, stored_results
+from strawcal.verdict import equivalence_verdict, partly_standing
+
+HERE = Path(__file__).resolve().parent
+RECORD = HERE / "records" / "standard_probes.csv"
+COLUMNS = ("probe", "run", "seed", "fidelity", "status", "angle_deg", "angle_source", "partly_standing", "steep_flanks",
+           "n_flanks", "bulk_density_kg_m3", "particle_density_kg_m3", "wall_time_s", "parameters",
+           "inputs", "reason", "run_id", "liggghts_version")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", type=Path, nargs="*", help="probe folders (of `simulate --out` folders) to record")
+    ap.add_argument("--record", type=Path, default=RECORD, help=f"the CSV (default: {RECORD.relative_to(HERE.parent)})")
+    ap.add_argument("--fidelity", default="standard", help="only runs of this fidelity (default: standard)")
+    ap.add_argument("--config", default=None, help="the target and tolerance from this config (default: embedded)")
+    ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
+    a = ap.parse_args()
+    cfg = load_config(a.config)
+    try:
+        rows = _read(a.record)
+        fresh = [_row(f) for f in stored_results(a.folders)] if a.folders else []
+    except InputError as exc:
+        ap.error(str(exc))
+    fresh = [r for r in fresh if r["fidelity"] == a.fidelity]
+    if a.folders:
+        replaced = {(r["probe"], r["run"]) for r in fresh}
+        rows = sorted([r for r in rows if (r["probe"], r["run"]) not in replaced] + fresh,
+                      key=lambda r: (r["probe"], _seed_key(r)))
+        _write(a.record, rows)
+        print(f"recorded {len(fresh)} runs of {len(a.folders)} folders in {a.record} ({len(rows)} rows in all)")
+    target, tol = cfg.target(), cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
+    probes = _by_probe([r for r in rows if r["fidelity"] == a.fidelity])
+    for probe, runs in probes.items():
+        print(_summary(probe, runs, target, tol))
+    if a.plot:
+        _plot(probes, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
+        print(f"plot: {a.plot}")
+
+
+def _row(result: Path) -> dict:
+    """One run's record from its result.json (and its log, for blow-ups stored as ok)."""
+    r = json.loads(result.read_text())
+    status, reason = r["status"], r.get("reason") or ""
+    if status in FINISHED_OK and (why := stored_instability(result.parent / LOG_NAME)) is not None:
+        status, reason = "unstable", f"recorded ok, blew up by today's rules: {why}"
+    embedded = load_config()
+    off_default = {k: v for k, v in r["parameters"].items()
+                   if abs(v - embedded.space.factor(k).default) > 1e-9}
+    angle, image, source = r.get("angle_deg"), r.get("image"), "stored image"
+    if status == "ok" and r.get("angle_method") != "image":
+        angle, image, source = _image_angle(r, result.parent)
+    steep, n_flanks = wall_flanks(image)[0], (image or {}).get("n_flanks")
+    return {"probe": result.parent.parent.name, "run": result.parent.name, "seed": r.get("seed"),
+            "fidelity": r["fidelity"], "status": status,
+            "angle_deg": angle if status == "ok" else None, "angle_source": source if status == "ok" else "",
+            "partly_standing": partly_standing({"status": status, "angle_deg": angle, "image": image}),
+            "steep_flanks": steep,
+            "n_flanks": n_flanks, "bulk_density_kg_m3": r.get("bulk_density_kg_m3"),
+            "particle_density_kg_m3": r.get("particle_density_kg_m3"), "wall_time_s": r.get("wall_time_s"),
+            "parameters": " ".join(f"{k}={v:g}" for k, v in sorted(off_default.items())),
+            "inputs": "; ".join(input_differences(r, result.parent, embedded)),
+            "reason": reason.split(" (log: ")[0], "run_id": r.get("run_id"),
+            "liggghts_version": r.get("liggghts_version")}
+
+
+def _image_angle(r: dict, run_dir: Path) -> tuple[float | None, dict | None, str]:
+    """The image angle of a run stored with its profile angle only (older code), re-rendered
+    from its final.dump as ``band_sensitivity.py`` does; (None, None, why) without a dump."""
+    stored = f"stored as profile {r['angle_deg']:.2f} deg" if r.get("angle_deg") is not None else "no angle stored"
+    dump = run_dir / "final.dump"
+    if not dump.is_file():
+        return None, None, f"profile only, no final.dump to render ({stored})"
+    band = tuple(r.get("inputs", {}).get("flank_band") or DEFAULT_FLANK_BAND)
+    image = measure_views(read_dump(dump), None, n_views=r["inputs"]["fidelity"]["n_views"], band=band)
+    return image["angle_deg"], image, f"re-rendered from final.dump ({stored})"
+
+
+def _read(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows, columns = list(reader), reader.fieldnames
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path}: not a readable record ({exc})") from None
+    if set(columns or ()) != set(COLUMNS):
+        raise InputError(f"{path}: its columns are not a probe record's ({', '.join(COLUMNS)})")
+    for r in rows:
+        try:
+            r["angle_deg"] = float(r["angle_deg"]) if r["angle_deg"] else None
+        except ValueError:
+            raise InputError(f"{path}: angle_deg {r['angle_deg']!r} of {r['probe']}/{r['run']} is no number") from None
+        r["partly_standing"] = r["partly_standing"] == "True"
+    return rows
+
+
+def _write(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".csv.partial")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def _seed_key(r: dict) -> tuple:
+    return (int(r["seed"]) if str(r["seed"]).isdigit() else 1 << 40, r["run"])
+
+
+def _by_probe(rows: list[dict]) -> dict[str, list[dict]]:
+    probes: dict[str, list[dict]] = {}
+    for r in rows:
+        probes.setdefault(r["probe"], []).append(r)
+    return probes
+
+
+def _heaps(runs: list[dict]) -> list[float]:
+    return [r["angle_deg"] for r in runs if r["status"] == "ok" and r["angle_deg"] is not None
+            and not r["partly_standing"]]
+
+
+def _verdict(runs: list[dict], target, tol: float):
+    return equivalence_verdict(_heaps(runs), target, tol, n_standing=sum(r["status"] == "standing" for r in runs),
+                               partly_standing_deg=[r["angle_deg"] for r in runs if r["partly_standing"]])
+
+
+def _summary(probe: str, runs: list[dict], target, tol: float) -> str:
+    status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
+    head = f"{probe}: {len(runs)} runs ({status})"
+    what = runs[-1]["parameters"] or "the default parameters"
+    inputs = f"; {runs[-1]['inputs']}" if runs[-1]["inputs"] else ""
+    walls = [float(r["wall_time_s"]) for r in runs if r["wall_time_s"]]
+    wall = f"\n  wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
+    heaps = _heaps(runs)
+    if len(heaps) < 2:
+        angles = f"\n  heaps: {', '.join(f'{x:.2f}' for x in heaps) or 'none'} (n = {len(heaps)}: no interval)"
+        return f"{head}\n  {what}{inputs}{angles}{wall}"
+    v = _verdict(runs, target, tol)
+    return (f"{head}\n  {what}{inputs}\n  heaps {', '.join(f'{x:.2f}' for x in heaps)}\n  {v.sentence()}; "
+            f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target{wall}")
+
+
+def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, fidelity: str, out: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import stats
+
+    names = list(probes)
+    fig, ax = plt.subplots(figsize=(8.5, 0.5 * len(names) + 1.6))
+    if target_ci:
+        ax.axvspan(*target_ci, color="tab:green", alpha=0.12, lw=0, label="target's 95 % CI")
+    ax.axvspan(target - tol, target + tol, color="tab:green", alpha=0.35, lw=0, label=f"target ± {tol:.2f}°")
+    ax.axvline(target, color="tab:green", lw=1)
+    for y, name in enumerate(names):
+        runs = probes[name]
+        heaps = _heaps(runs)
+        ax.plot(heaps, [y] * len(heaps), "o", ms=4, color="0.55", alpha=0.7, zorder=2)
+        lumps = [r["angle_deg"] for r in runs if r["partly_standing"]]
+        ax.plot(lumps, [y] * len(lumps), "x", ms=6, color="tab:red", zorder=2)
+        if len(heaps) >= 2:
+            m = statistics.fmean(heaps)
+            h = stats.t.ppf(0.975, len(heaps) - 1) * statistics.stdev(heaps) / len(heaps) ** 0.5
+            ax.errorbar(m, y, xerr=h, fmt="s", color="k", ms=6, capsize=4, zorder=3)
+        others = Counter(r["status"] for r in runs if r["status"] != "ok")
+        ax.annotate(f"n = {len(heaps)}" + (f" (+{len(lumps)} partly standing)" if lumps else "")
+                    + "".join(f" (+{k} {status})" for status, k in sorted(others.items())),
+                    (1.01, y), xycoords=("axes fraction", "data"), va="center", fontsize=8)
+    ax.plot([], [], "o", color="0.55", label="a heap")
+    ax.plot([], [], "x", color="tab:red", label="partly standing (left out)")
+    ax.errorbar([], [], xerr=[], fmt="s", color="k", capsize=4, label="mean of the heaps, 95 % CI")
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("image angle of repose (deg)")
+    ax.set_title(f"Probes at {fidelity} against the target", fontsize=10)
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0, 1.06), ncol=3, frameon=False)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
