@@ -16,11 +16,12 @@ that are gone stay. A run recorded ok whose log shows a blow-up by today's rules
 From the whole record it prints per probe the runs by status, the heaps' mean +- sd with
 their 95 % CI, the difference from the target and the equivalence verdict
 (``strawcal.verdict.equivalence_verdict``: partly standing and standing columns counted,
-not in the mean), and with ``--plot`` draws each probe's heaps, their mean and 95 % CI beside
+not in the mean), how many heaps a 95 % CI half-width of ``--half-width`` would take at that
+scatter (``strawcal.verdict.seeds_for_half_width``) and how long, and with ``--plot`` draws each probe's heaps, their mean and 95 % CI beside
 the target and its tolerance. Usage:
 
     python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
-        [--fidelity standard] [--config F] [--plot benchmarks/records/standard_probes.png]
+        [--fidelity standard] [--config F] [--half-width 2] [--plot benchmarks/records/standard_probes.png]
 """
 
 import argparse
@@ -39,7 +40,7 @@ from strawcal.geometric import wall_flanks
 from strawcal.render import measure_views
 from strawcal.runner import LOG_NAME, stored_instability
 from strawcal.store import FINISHED_OK, stored_results
-from strawcal.verdict import equivalence_verdict, partly_standing
+from strawcal.verdict import equivalence_verdict, partly_standing, seeds_for_half_width
 
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "records" / "standard_probes.csv"
@@ -54,6 +55,8 @@ def main() -> None:
     ap.add_argument("--record", type=Path, default=RECORD, help=f"the CSV (default: {RECORD.relative_to(HERE.parent)})")
     ap.add_argument("--fidelity", default="standard", help="only runs of this fidelity (default: standard)")
     ap.add_argument("--config", default=None, help="the target and tolerance from this config (default: embedded)")
+    ap.add_argument("--half-width", type=float, default=2.0,
+                    help="the 95 %% CI half-width (deg) whose cost in heaps is printed (default: 2, issue 14's goal)")
     ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
     a = ap.parse_args()
     cfg = load_config(a.config)
@@ -72,7 +75,7 @@ def main() -> None:
     target, tol = cfg.target(), cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
     probes = _by_probe([r for r in rows if r["fidelity"] == a.fidelity])
     for probe, runs in probes.items():
-        print(_summary(probe, runs, target, tol))
+        print(_summary(probe, runs, target, tol, a.half_width))
     if a.plot:
         _plot(probes, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
         print(f"plot: {a.plot}")
@@ -167,7 +170,7 @@ def _verdict(runs: list[dict], target, tol: float):
                                partly_standing_deg=[r["angle_deg"] for r in runs if r["partly_standing"]])
 
 
-def _summary(probe: str, runs: list[dict], target, tol: float) -> str:
+def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float) -> str:
     status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
     head = f"{probe}: {len(runs)} runs ({status})"
     what = runs[-1]["parameters"] or "the default parameters"
@@ -179,8 +182,12 @@ def _summary(probe: str, runs: list[dict], target, tol: float) -> str:
         angles = f"\n  heaps: {', '.join(f'{x:.2f}' for x in heaps) or 'none'} (n = {len(heaps)}: no interval)"
         return f"{head}\n  {what}{inputs}{angles}{wall}"
     v = _verdict(runs, target, tol)
+    need = seeds_for_half_width(v.sd_angle_deg, half_width)
+    cost = (f", about {need * statistics.median(walls) / 2 / 3600:.1f} h two at a time at the median "
+            f"{statistics.median(walls):.0f} s a run" if walls else "")
     return (f"{head}\n  {what}{inputs}\n  heaps {', '.join(f'{x:.2f}' for x in heaps)}\n  {v.sentence()}; "
-            f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target{wall}")
+            f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target\n  a 95 % CI half-width of "
+            f"{half_width:g} deg at this sd (of {len(heaps)} heaps) takes about {need} heaps{cost}{wall}")
 
 
 def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, fidelity: str, out: Path) -> None:

@@ -301,6 +301,25 @@ def seeds_for_equivalence(sd_deg: float, tolerance_deg: float, target: Target | 
     return most
 
 
+def seeds_for_half_width(sd_deg: float, half_width_deg: float, most: int = 100_000) -> int:
+    """The fewest seeds whose 95 % t interval of the mean reaches ``half_width_deg`` each side
+    at a seed scatter of ``sd_deg`` (taken as known: a planning figure, not a guarantee);
+    ``most`` when even that many do not.
+
+    >>> seeds_for_half_width(5.65, 2.0), seeds_for_half_width(3.2, 2.0), seeds_for_half_width(0.1, 2.0)
+    (34, 13, 2)
+    """
+    def width(n):
+        return stats.t.ppf(0.975, n - 1) * sd_deg / math.sqrt(n)
+
+    n = max(2, int((stats.norm.ppf(0.975) * sd_deg / half_width_deg) ** 2))  # the normal bound
+    while n <= most and width(n) > half_width_deg:
+        n += max(1, n // 200)
+    while n > 2 and width(n - 1) <= half_width_deg:
+        n -= 1
+    return min(n, most)
+
+
 def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: float = POWER) -> float:
     """The smallest tolerance that ``n`` seeds verify with probability ``power``."""
     if n < 2:
