@@ -62,7 +62,8 @@ def main() -> None:
     cfg = load_config(a.config)
     try:
         rows = _read(a.record)
-        fresh = [_row(f) for f in stored_results(a.folders)] if a.folders else []
+        embedded = load_config()
+        fresh = [_row(f, embedded) for f in stored_results(a.folders)] if a.folders else []
     except InputError as exc:
         ap.error(str(exc))
     fresh = [r for r in fresh if r["fidelity"] == a.fidelity]
@@ -81,13 +82,13 @@ def main() -> None:
         print(f"plot: {a.plot}")
 
 
-def _row(result: Path) -> dict:
-    """One run's record from its result.json (and its log, for blow-ups stored as ok)."""
+def _row(result: Path, embedded) -> dict:
+    """One run's record from its result.json (and its log, for blow-ups stored as ok); its
+    parameters and inputs are compared with the ``embedded`` config."""
     r = json.loads(result.read_text())
     status, reason = r["status"], r.get("reason") or ""
     if status in FINISHED_OK and (why := stored_instability(result.parent / LOG_NAME)) is not None:
         status, reason = "unstable", f"recorded ok, blew up by today's rules: {why}"
-    embedded = load_config()
     off_default = {k: v for k, v in r["parameters"].items()
                    if abs(v - embedded.space.factor(k).default) > 1e-9}
     angle, image, source = r.get("angle_deg"), r.get("image"), "stored image"
