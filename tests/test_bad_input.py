@@ -40,7 +40,11 @@ def files(tmp_path_factory):
     (d / "notamodel.pt").write_text("not a torch file")
     (d / "text.csv").write_text("C,E,G\na,b,c\n")
     (d / "twice.csv").write_text("C,E,G,rolling_friction_straw_straw\n0.2,0.5,0.03,0.2\n")
+    (d / "twice_g.csv").write_text("C,E,G,G\n0.2,0.5,0.03,0.04\n")
     (d / "fr.csv").write_text("angle_deg,pair,type\n80,straw-straw,static\n")  # tan 80 = 5.7 > 0.62
+    # a column named twice: pandas reads the second as 'angle.1', a name nobody wrote
+    t6.assign(angle2=t6["angle"]).rename(columns={"angle2": "angle"}).to_csv(d / "two_angles.csv", index=False)
+    (d / "fr_twice.csv").write_text("angle_deg, angle_deg\n30,31\n")
     (d / "part.toml").write_text("[campaign]\nname = \"part\"\n")
     (d / "short.toml").write_text('[particles]\nclasses = [{name = "fines", mass_percent = 100, '
                                   'mean_length_mm = 1, hollow_fraction = 0}]\n')  # a 2-sphere chain is 6.1 mm
@@ -214,6 +218,10 @@ CASES = [
     (["status", "--watch", "5", "--json"], 2, "--watch and --json do not mix"),
     (["status", "--watch", "0"], 2, "Invalid value for '--watch'"),
     (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),
+    (["lab", "{d}/fr_twice.csv"], 2, "column 'angle_deg' is given twice (columns 1 and 2); keep one"),
+    (["run-pb", "--responses", "{d}/two_angles.csv", "--out", "{d}/out10"], 2,
+     "column 'angle' is given twice (columns 9 and 10)"),
+    (["predict", "{d}/p/model.pt", "--csv", "{d}/twice_g.csv"], 2, "--csv {d}/twice_g.csv: column 'G' is given twice"),
     (["lab", "{d}/fr.csv", "--into", "{d}/part.toml"], 2,
      "the measured values would make an invalid config, so nothing was written"),
     (["materials", "list", "--db", "{d}/nodir/m.sqlite"], 2, "does not exist"),

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
+from .tables import read_table
 
 OUTLIER_Z = 3.5
 KINDS = ("moisture", "bulk_density", "friction", "restitution")
@@ -130,10 +131,7 @@ def analyse(path: str | Path, kind: str | None = None) -> list[Summary]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path} does not exist")
-    try:
-        df = pd.read_csv(path, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path} is not a readable CSV: {exc}") from None
+    df = read_table(path, str(path), skipinitialspace=True)
     df.columns = [str(c).strip() for c in df.columns]
     if df.empty:
         raise InputError(f"{path} has no rows")

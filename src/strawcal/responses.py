@@ -17,6 +17,7 @@ import pandas as pd
 
 from .errors import InputError
 from .space import ParameterSpace
+from .tables import read_table
 from .verdict import lump_note
 
 
@@ -107,10 +108,7 @@ def read_responses(path: str | Path, space: ParameterSpace, *, coded: bool = Fal
     p = Path(path)
     if not p.is_file():
         raise InputError(f"responses file {str(p)!r} does not exist")
-    try:
-        df = pd.read_csv(p)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as exc:
-        raise InputError(f"{str(p)!r} is not a readable CSV: {exc}") from None
+    df = read_table(p)
     kinds = _classify(df.columns, space, p)
     use = "coded" if coded else "natural"
     if coded:  # with --coded a plain factor column holds coded levels unless a coded one exists

@@ -140,15 +140,13 @@ def predict_points(model: TrainedBP, *, assignments: list[str] = (),
 
     from ..config import parse_value
     from ..space import ParameterSpace
+    from ..tables import read_table
 
     code_of = ParameterSpace.code_of_key()
     if csv_path and assignments:
         raise InputError("give either NAME=VALUE points or --csv, not both")
     if csv_path:
-        try:
-            df = pd.read_csv(csv_path)
-        except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-            raise InputError(f"--csv {csv_path}: not a readable CSV ({exc})") from None
+        df = read_table(csv_path, f"--csv {csv_path}")
         both = [n for n in model.names if n in df.columns and code_of.get(n) in df.columns]
         if both:
             raise InputError(f"{csv_path}: {both[0]} is given twice, as {code_of[both[0]]} and by "
