@@ -9,7 +9,6 @@ Markdown and the HTML say the same things.
 
 from __future__ import annotations
 
-import json
 import math
 import statistics
 from dataclasses import dataclass, field
@@ -36,7 +35,7 @@ from .stages.artifacts import (
     out_of_range_sentence,
 )
 from .stages.replicates import replication_text
-from .store import atomic_write_text
+from .store import atomic_write_text, read_result
 from .verdict import Verdict, intervals_text, set_label
 
 STAGES: tuple[tuple[str, str, type[StageSummary]], ...] = (
@@ -101,13 +100,8 @@ def _csv_rows(path: Path) -> list[dict]:
 
 
 def _stored_runs(campaign_dir: Path) -> list[dict[str, Any]]:
-    runs = []
-    for f in sorted((campaign_dir / "runs").glob("*/result.json")):
-        try:
-            runs.append(json.loads(f.read_text()))
-        except (OSError, ValueError):
-            continue
-    return runs
+    """The campaign's readable run results (a torn one is skipped, as a resume redoes it)."""
+    return [r for d in sorted((campaign_dir / "runs").glob("*")) if (r := read_result(d)) is not None]
 
 
 def _fidelity_line(config: Config, runs: list[dict[str, Any]]) -> str:
