@@ -198,7 +198,9 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
     from scipy import stats
 
     names = list(probes)
-    fig, ax = plt.subplots(figsize=(8.5, 0.5 * len(names) + 1.6))
+    seen = [r["angle_deg"] for runs in probes.values() for r in runs if r["angle_deg"] is not None] + [target]
+    lo, hi = min(seen) - 4.0, max(seen) + 4.0  # a two-heap interval would squash the rest
+    fig, ax = plt.subplots(figsize=(10.5, 0.5 * len(names) + 1.6))
     if target_ci:
         ax.axvspan(*target_ci, color="tab:green", alpha=0.12, lw=0, label="target's 95 % CI")
     ax.axvspan(target - tol, target + tol, color="tab:green", alpha=0.35, lw=0, label=f"target ± {tol:.2f}°")
@@ -209,17 +211,20 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
         ax.plot(heaps, [y] * len(heaps), "o", ms=4, color="0.55", alpha=0.7, zorder=2)
         lumps = [r["angle_deg"] for r in runs if r["partly_standing"]]
         ax.plot(lumps, [y] * len(lumps), "x", ms=6, color="tab:red", zorder=2)
+        off = ""
         if len(heaps) >= 2:
             m = statistics.fmean(heaps)
             h = stats.t.ppf(0.975, len(heaps) - 1) * statistics.stdev(heaps) / len(heaps) ** 0.5
             ax.errorbar(m, y, xerr=h, fmt="s", color="k", ms=6, capsize=4, zorder=3)
+            off = f"; CI {m - h:.0f} to {m + h:.0f}°" if m - h < lo or m + h > hi else ""
         others = Counter(r["status"] for r in runs if r["status"] != "ok")
-        ax.annotate(f"n = {len(heaps)}" + (f" (+{len(lumps)} partly standing)" if lumps else "")
-                    + "".join(f" (+{k} {status})" for status, k in sorted(others.items())),
+        ax.annotate(f"n = {len(heaps)}" + (f", +{len(lumps)} partly standing" if lumps else "")
+                    + "".join(f", +{k} {status}" for status, k in sorted(others.items())) + off,
                     (1.01, y), xycoords=("axes fraction", "data"), va="center", fontsize=8)
     ax.plot([], [], "o", color="0.55", label="a heap")
     ax.plot([], [], "x", color="tab:red", label="partly standing (left out)")
     ax.errorbar([], [], xerr=[], fmt="s", color="k", capsize=4, label="mean of the heaps, 95 % CI")
+    ax.set_xlim(lo, hi)
     ax.set_yticks(range(len(names)), names, fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("image angle of repose (deg)")
