@@ -195,7 +195,6 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from scipy import stats
 
     names = list(probes)
     seen = [r["angle_deg"] for runs in probes.values() for r in runs if r["angle_deg"] is not None] + [target]
@@ -212,11 +211,11 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
         lumps = [r["angle_deg"] for r in runs if r["partly_standing"]]
         ax.plot(lumps, [y] * len(lumps), "x", ms=6, color="tab:red", zorder=2)
         off = ""
-        if len(heaps) >= 2:
-            m = statistics.fmean(heaps)
-            h = stats.t.ppf(0.975, len(heaps) - 1) * statistics.stdev(heaps) / len(heaps) ** 0.5
-            ax.errorbar(m, y, xerr=h, fmt="s", color="k", ms=6, capsize=4, zorder=3)
-            off = f"; CI {m - h:.0f} to {m + h:.0f}°" if m - h < lo or m + h > hi else ""
+        if len(heaps) >= 2:  # the verdict's own 95 % CI of the mean, as the summary prints it
+            v = _verdict(runs, target, tol)
+            (low, high), m = v.ci95_deg, v.mean_angle_deg
+            ax.errorbar(m, y, xerr=[[m - low], [high - m]], fmt="s", color="k", ms=6, capsize=4, zorder=3)
+            off = f"; CI {low:.0f} to {high:.0f}°" if low < lo or high > hi else ""
         others = Counter(r["status"] for r in runs if r["status"] != "ok")
         ax.annotate(f"n = {len(heaps)}" + (f", +{len(lumps)} partly standing" if lumps else "")
                     + "".join(f", +{k} {status}" for status, k in sorted(others.items())) + off,
