@@ -21,7 +21,8 @@ scatter (``strawcal.verdict.seeds_for_half_width``) and how long, and with ``--p
 the target and its tolerance. Usage:
 
     python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
-        [--fidelity standard] [--config F] [--half-width 2] [--plot benchmarks/records/standard_probes.png]
+        [--fidelity standard] [--config F] [--half-width 2] [--compare PROBE REFERENCE]
+        [--plot benchmarks/records/standard_probes.png]
 """
 
 import argparse
@@ -57,6 +58,8 @@ def main() -> None:
     ap.add_argument("--config", default=None, help="the target and tolerance from this config (default: embedded)")
     ap.add_argument("--half-width", type=float, default=2.0,
                     help="the 95 %% CI half-width (deg) whose cost in heaps is printed (default: 2, issue 14's goal)")
+    ap.add_argument("--compare", nargs=2, metavar=("PROBE", "REFERENCE"), default=None,
+                    help="print PROBE's heap mean minus REFERENCE's with its Welch 95 %% CI")
     ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
     a = ap.parse_args()
     cfg = load_config(a.config)
@@ -77,6 +80,11 @@ def main() -> None:
     probes = _by_probe([r for r in rows if r["fidelity"] == a.fidelity])
     for probe, runs in probes.items():
         print(_summary(probe, runs, target, tol, a.half_width))
+    if a.compare:
+        missing = [p for p in a.compare if p not in probes]
+        if missing:
+            ap.error(f"--compare: no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+        print(_compared(*(_heaps(probes[p]) for p in a.compare), *a.compare))
     if a.plot:
         _plot(probes, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
         print(f"plot: {a.plot}")
@@ -189,6 +197,17 @@ def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float
     return (f"{head}\n  {what}{inputs}\n  heaps {', '.join(f'{x:.2f}' for x in heaps)}\n  {v.sentence()}; "
             f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target\n  a 95 % CI half-width of "
             f"{half_width:g} deg at this sd (of {len(heaps)} heaps) takes about {need} heaps{cost}{wall}")
+
+
+def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) -> str:
+    """PROBE minus REFERENCE on the heaps' means, with the Welch 95 % CI."""
+    from scipy import stats
+
+    if len(heaps) < 2 or len(ref) < 2:
+        return f"{name} against {ref_name}: fewer than two heaps on a side, no interval"
+    ci = stats.ttest_ind(heaps, ref, equal_var=False).confidence_interval(0.95)
+    return (f"{name} against {ref_name}: {statistics.fmean(heaps) - statistics.fmean(ref):+.2f} deg "
+            f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)")
 
 
 def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, fidelity: str, out: Path) -> None:

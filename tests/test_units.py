@@ -244,6 +244,16 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "recorded 4 runs of 1 folders in" in r.stdout and "(6 rows in all)" in r.stdout
     assert "probe_b: 2 runs (ok 2)" in r.stdout
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "probe_b"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "probe_a against probe_b: fewer than two heaps on a side" in r.stdout, r.stdout
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "probe_a"],
+                       capture_output=True, text=True, timeout=300)
+    half = __import__("scipy").stats.t.ppf(0.975, 2) * 8 ** 0.5  # Welch df 2, se sqrt(8/2 + 8/2)
+    assert f"+0.00 deg (n = 2 and 2, Welch 95 % CI {-half:+.2f} to {half:+.2f} deg)" in r.stdout, r.stdout
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "nope"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--compare: no probe 'nope' in the record" in r.stderr
     record.write_text("probe,angle\nx,1\n")
     r = subprocess.run([sys.executable, str(script), "--record", str(record)], capture_output=True, text=True,
                        timeout=300)
