@@ -20,7 +20,6 @@ import statistics
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from strawcal.config import DEFAULT_FLANK_BAND as DEFAULT_BAND
 from strawcal.dump import read_dump
@@ -28,7 +27,7 @@ from strawcal.errors import InputError
 from strawcal.render import measure_views
 from strawcal.runner import LOG_NAME, stored_instability
 from strawcal.store import stored_results
-from strawcal.verdict import partly_standing
+from strawcal.verdict import ci95_half_width, partly_standing
 
 
 def _band(text: str) -> tuple[float, float]:
@@ -44,7 +43,7 @@ def _band(text: str) -> tuple[float, float]:
 def _mean_ci(values: list[float]) -> tuple[float, float, float, float]:
     """(mean, sd, CI low, CI high) with a t interval at 95 %."""
     m, sd = statistics.fmean(values), statistics.stdev(values)
-    half = stats.t.ppf(0.975, len(values) - 1) * sd / len(values) ** 0.5
+    half = ci95_half_width(sd, len(values))
     return m, sd, m - half, m + half
 
 

@@ -35,9 +35,11 @@ def one(cfg, fids, seed, budget):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=10, help="seeds 1..N (at least 2, for the quartiles)")
     ap.add_argument("--budget", type=float, default=2000.0)
     a = ap.parse_args()
+    if a.seeds < 2:
+        ap.error(f"--seeds {a.seeds}: the quartiles need at least 2 seeds; give --seeds 2 or more")
     cfg = load_config(overrides={"parameters.jkr_surface_energy.high": 0.11})
     rows = {"mfbo": [], "bo": []}
     for seed in range(1, a.seeds + 1):
@@ -51,8 +53,8 @@ def main():
                   f"{g_err if g_err is not None else float('nan'):+.4f} J/m2", flush=True)
     for name, costs in rows.items():
         ok = [c for c in costs if c != float("inf")]
-        print(f"{name}: median total cost {statistics.median(costs):.0f} (quartiles "
-              f"{statistics.quantiles(costs, n=4)[0]:.0f}-{statistics.quantiles(costs, n=4)[2]:.0f}), "
+        q1, _, q3 = statistics.quantiles(costs, n=4)
+        print(f"{name}: median total cost {statistics.median(costs):.0f} (quartiles {q1:.0f}-{q3:.0f}), "
               f"{len(ok)}/{len(costs)} reached the goal within {a.budget:g}")
     print(f"cost ratio mfbo / bo (medians): {statistics.median(rows['mfbo']) / statistics.median(rows['bo']):.2f}")
 

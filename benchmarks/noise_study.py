@@ -40,7 +40,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.stats
 
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config, split_sets
@@ -50,6 +49,7 @@ from strawcal.geometric import cone_angle
 from strawcal.render import measure_views
 from strawcal.simulate import prepare_run
 from strawcal.store import atomic_write_json
+from strawcal.verdict import ci95_half_width
 
 # what a record keeps of a run's result.json: enough for part 3, no dumps
 RECORD_KEYS = ("run_id", "seed", "fidelity", "status", "reason", "angle_deg", "angle_method", "phases",
@@ -70,7 +70,7 @@ def fmt_ci(v):
     """mean +- sd (n), and the 95 % t interval of the mean."""
     if len(v) < 2:
         return fmt(v)
-    h = scipy.stats.t.ppf(0.975, len(v) - 1) * sd(v) / math.sqrt(len(v))
+    h = ci95_half_width(sd(v), len(v))
     m = statistics.mean(v)
     return f"{fmt(v)}, 95 % CI {m - h:+.2f} to {m + h:+.2f}"
 

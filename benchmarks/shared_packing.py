@@ -20,10 +20,9 @@ import statistics
 import time
 from pathlib import Path
 
-from scipy import stats
-
 from strawcal.campaign import Evaluator
 from strawcal.config import load_config
+from strawcal.verdict import ci95_half_width
 
 
 def mean_ci(values):
@@ -31,7 +30,7 @@ def mean_ci(values):
     m = statistics.mean(values)
     if n < 2:
         return m, math.nan, math.nan
-    half = stats.t.ppf(0.975, n - 1) * statistics.stdev(values) / math.sqrt(n)
+    half = ci95_half_width(statistics.stdev(values), n)
     return m, m - half, m + half
 
 

@@ -73,8 +73,20 @@ class Target:
     def ci95_deg(self) -> list[float] | None:
         if self.exact:
             return None
-        half = stats.t.ppf(0.975, self.n - 1) * self.sd_deg / math.sqrt(self.n)
+        half = ci95_half_width(self.sd_deg, self.n)
         return [self.angle_deg - half, self.angle_deg + half]
+
+
+def ci95_half_width(sd_deg: float, n: int) -> float:
+    """The half-width of the 95 % t interval of a mean of ``n`` values of sd ``sd_deg``
+    (infinite below two values).
+
+    >>> round(ci95_half_width(4.0, 10), 2), ci95_half_width(4.0, 1)
+    (2.86, inf)
+    """
+    if n < 2:
+        return math.inf
+    return float(stats.t.ppf(0.975, n - 1) * sd_deg / math.sqrt(n))
 
 
 def resolve_target(default: float, given: float | None) -> float:
@@ -113,7 +125,7 @@ def target_from_angles(angles: Sequence[float]) -> dict:
     if a.size < 2:
         raise AnalysisError("a target with its own uncertainty needs at least two photos (repetitions)")
     sd = float(a.std(ddof=1))
-    half = float(stats.t.ppf(0.975, a.size - 1) * sd / math.sqrt(a.size))
+    half = ci95_half_width(sd, a.size)
     m = float(a.mean())
     return {"mean_deg": m, "sd_deg": sd, "n": int(a.size), "ci95_deg": [m - half, m + half],
             "angles_deg": a.tolist()}
@@ -260,7 +272,7 @@ def _angle_verdict(angles: Sequence[float], t: Target, tolerance_deg: float) -> 
     d = mean - t.angle_deg
     se, df = _se_df(sd, n, t)
     h90, h95 = stats.t.ppf(0.95, df) * se, stats.t.ppf(0.975, df) * se
-    own = stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)
+    own = ci95_half_width(sd, n)
     ci90, ci95 = [d - h90, d + h90], [d - h95, d + h95]
     if -tolerance_deg < ci90[0] and ci90[1] < tolerance_deg:
         verdict = "verified"
@@ -309,13 +321,10 @@ def seeds_for_half_width(sd_deg: float, half_width_deg: float, most: int = 100_0
     >>> seeds_for_half_width(5.65, 2.0), seeds_for_half_width(3.2, 2.0), seeds_for_half_width(0.1, 2.0)
     (34, 13, 2)
     """
-    def width(n):
-        return stats.t.ppf(0.975, n - 1) * sd_deg / math.sqrt(n)
-
     n = max(2, int((stats.norm.ppf(0.975) * sd_deg / half_width_deg) ** 2))  # the normal bound
-    while n <= most and width(n) > half_width_deg:
+    while n <= most and ci95_half_width(sd_deg, n) > half_width_deg:
         n += max(1, n // 200)
-    while n > 2 and width(n - 1) <= half_width_deg:
+    while n > 2 and ci95_half_width(sd_deg, n - 1) <= half_width_deg:
         n -= 1
     return min(n, most)
 

@@ -14,8 +14,9 @@ Loop, with the budget in cost units (one run costs its fidelity's cost):
 2. the target set of the high-fidelity mean; its point closest to the measured values (else
    the centre) is the candidate. When its high-fidelity latent sd is below half the goal
    half-width, it is verified at the high fidelity only, with as many fresh seeds as the
-   noise needs for a 95 % CI half-width of ``ci_half_width_deg``. A verdict of verified or
-   consistent (``strawcal.verdict``) at that width ends the search; the runs join the data;
+   noise needs for a 95 % CI half-width of ``ci_half_width_deg`` (``seeds_for_half_width``).
+   A verdict of verified or consistent (``strawcal.verdict``) at that width ends the search;
+   the runs join the data;
 3. otherwise a batch: the straddle points 1.96 sd - |mu - target| of the high-fidelity
    posterior (spread apart), each at the fidelity whose share of the predictive variance
    per unit cost is larger: rho^2 var_low / cost_low against var_delta / cost_high. Once the
@@ -43,7 +44,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy.stats import qmc
-from scipy.stats import t as t_dist
 
 from ..analysis.optimize import parameter_intervals, profiles, target_family
 from ..campaign import Evaluator
@@ -51,7 +51,14 @@ from ..config import Config
 from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
-from ..verdict import heap_angles, require_positive, resolve_target, verdict_of_runs
+from ..verdict import (
+    ci95_half_width,
+    heap_angles,
+    require_positive,
+    resolve_target,
+    seeds_for_half_width,
+    verdict_of_runs,
+)
 from .artifacts import MFBOSummary, Optimum, out_of_range_sentence
 from .bo import reference_point
 from .common import atomic_stage, heap_mask, history_row, write_contact_sheet, write_csv
@@ -142,9 +149,7 @@ def _out_of_range(predict, space: ParameterSpace, target: float, tol: float, see
 
 
 def _half_width(angles: np.ndarray) -> float:
-    if len(angles) < 2:
-        return math.inf
-    return float(t_dist.ppf(0.975, len(angles) - 1) * angles.std(ddof=1) / math.sqrt(len(angles)))
+    return ci95_half_width(float(angles.std(ddof=1)) if len(angles) > 1 else 0.0, len(angles))
 
 
 def _fit(x_low, y_low, x_high, y_high, two: bool, seed: int):
@@ -262,7 +267,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             out_of_range = edge
             log("  stopped: " + out_of_range_sentence(edge, target, high))
             break
-        n_need = min(max_verify, max(3, math.ceil((2.1 * sigma_h / ci_half_width_deg) ** 2)))
+        n_need = min(max_verify, max(3, seeds_for_half_width(sigma_h, ci_half_width_deg, most=max_verify)))
         confident = cand is not None and predict(cand[None, :])[1][0] <= ci_half_width_deg / 2
         reserve = cand is not None and left < (n_need + batch) * costs[high]
         if (confident or reserve) and left >= 2 * costs[high]:
