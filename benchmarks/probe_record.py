@@ -17,12 +17,20 @@ From the whole record it prints per probe the runs by status, the heaps' mean +-
 their 95 % CI, the difference from the target and the equivalence verdict
 (``strawcal.verdict.equivalence_verdict``: partly standing and standing columns counted,
 not in the mean), how many heaps a 95 % CI half-width of ``--half-width`` would take at that
-scatter (``strawcal.verdict.seeds_for_half_width``) and how long, and with ``--plot`` draws each probe's heaps, their mean and 95 % CI beside
-the target and its tolerance. Usage:
+scatter (``strawcal.verdict.seeds_for_half_width``) and how long, and with ``--plot`` draws
+each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
+
+``--trend FACTOR PROBE PROBE ...`` fits a straight line (statsmodels OLS) to the heaps of
+probes that differ in one factor only and prints the factor's values at which the line's
+95 % confidence band holds the target: the direct runs' answer to "which value calibrates",
+with its interval, and open where the band still holds the target at the probes' edge.
+Partly standing lumps are left out as everywhere here, and their count is printed per
+level, because a mean over heaps and lumps is not an angle a photo shows. Usage:
 
     python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
         [--fidelity standard] [--config F] [--half-width 2] [--compare PROBE REFERENCE]
-        [--plot benchmarks/records/standard_probes.png]
+        [--trend FACTOR PROBE PROBE ...] [--plot benchmarks/records/standard_probes.png]
+        [--trend-plot PNG]
 """
 
 import argparse
@@ -60,12 +68,16 @@ def main() -> None:
                     help="the 95 %% CI half-width (deg) whose cost in heaps is printed (default: 2, issue 14's goal)")
     ap.add_argument("--compare", nargs=2, metavar=("PROBE", "REFERENCE"), default=None,
                     help="print PROBE's heap mean minus REFERENCE's with its Welch 95 %% CI")
+    ap.add_argument("--trend", nargs="+", metavar="FACTOR_OR_PROBE", default=None,
+                    help="FACTOR (name or code) and two or more probes that differ in it only: the line of "
+                         "the heaps against it and its values whose 95 %% band holds the target")
     ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
+    ap.add_argument("--trend-plot", type=Path, default=None, help="with --trend: draw the line and its band here (PNG)")
     a = ap.parse_args()
     cfg = load_config(a.config)
+    embedded = load_config()
     try:
         rows = _read(a.record)
-        embedded = load_config()
         fresh = [_row(f, embedded) for f in stored_results(a.folders)] if a.folders else []
     except InputError as exc:
         ap.error(str(exc))
@@ -85,6 +97,17 @@ def main() -> None:
         if missing:
             ap.error(f"--compare: no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
         print(_compared(*(_heaps(probes[p]) for p in a.compare), *a.compare))
+    if a.trend_plot and not a.trend:
+        ap.error("--trend-plot draws the line of --trend; give --trend FACTOR PROBE PROBE ... as well")
+    if a.trend:
+        try:
+            trend = _trend(a.trend[0], a.trend[1:], probes, embedded)
+        except InputError as exc:
+            ap.error(f"--trend: {exc}")
+        print(_trend_text(trend, target.angle_deg))
+        if a.trend_plot:
+            _trend_plot(trend, target.angle_deg, tol, a.fidelity, a.trend_plot)
+            print(f"trend plot: {a.trend_plot}")
     if a.plot:
         _plot(probes, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
         print(f"plot: {a.plot}")
@@ -208,6 +231,120 @@ def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) ->
     ci = stats.ttest_ind(heaps, ref, equal_var=False).confidence_interval(0.95)
     return (f"{name} against {ref_name}: {statistics.fmean(heaps) - statistics.fmean(ref):+.2f} deg "
             f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)")
+
+
+def _values(runs: list[dict]) -> dict[str, float]:
+    """A probe's factors off the embedded defaults, from its last run's ``parameters``."""
+    return {k: float(v) for k, v in (kv.split("=") for kv in runs[-1]["parameters"].split())}
+
+
+def _trend(factor: str, names: list[str], probes: dict[str, list[dict]], embedded) -> dict:
+    """The heaps of ``names`` against ``factor`` (every other factor and input alike), an OLS
+    line and the factor's values whose 95 % confidence band of the line holds the target."""
+    from strawcal.space import ParameterSpace
+
+    code = ParameterSpace.code_of_key().get(factor)
+    if code is None:
+        raise InputError(f"{factor!r} is not a factor; name one by its name or code, e.g. G or jkr_surface_energy")
+    name = ParameterSpace.known_name(code)
+    if len(names) < 2 or len(set(names)) < len(names):
+        raise InputError(f"give two or more different probes after {factor} (got {len(names)}: {' '.join(names)})")
+    if missing := [n for n in names if n not in probes]:
+        raise InputError(f"no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+    default = embedded.space.factor(name).default
+    levels, others = {}, {}
+    for n in names:
+        values = _values(probes[n])
+        levels[n] = values.pop(name, default)
+        others[n] = (values, probes[n][-1]["inputs"])
+    first = names[0]
+    if odd := next((n for n in names[1:] if others[n] != others[first]), None):
+        (va, ia), (vb, ib) = others[odd], others[first]
+        what = [f"{k} {va.get(k, 'default')} against {vb.get(k, 'default')}" for k in sorted(set(va) | set(vb))
+                if va.get(k) != vb.get(k)] + ([f"inputs '{ia or 'embedded'}' against '{ib or 'embedded'}'"]
+                                              if ia != ib else [])
+        raise InputError(f"{odd!r} and {first!r} differ in more than {name}: {'; '.join(what)}; "
+                         f"give probes that differ in {name} only")
+    if len(set(levels.values())) < 2:
+        raise InputError(f"the probes share one value of {name} ({levels[first]:g}); a line needs two or more")
+    x = [levels[n] for n in names for _ in _heaps(probes[n])]
+    y = [h for n in names for h in _heaps(probes[n])]
+    if len(y) < 3:
+        raise InputError(f"{len(y)} heaps in all; a line with an interval needs three or more")
+    return {"name": name, "code": code, "unit": embedded.space.factor(name).unit, "probes": names, "levels": levels, "x": x, "y": y,
+            "lumps": {n: [r["angle_deg"] for r in probes[n] if r["partly_standing"]] for n in names},
+            "failed": {n: Counter(r["status"] for r in probes[n] if r["status"] != "ok") for n in names}}
+
+
+def _band(trend: dict, grid):
+    """(fitted OLS results, mean line and its 95 % confidence band on ``grid``)."""
+    import numpy as np
+    import statsmodels.api as sm
+
+    fit = sm.OLS(np.asarray(trend["y"]), sm.add_constant(np.asarray(trend["x"]))).fit()
+    band = fit.get_prediction(sm.add_constant(np.asarray(grid), has_constant="add")).summary_frame(alpha=0.05)
+    return fit, band["mean"].to_numpy(), band["mean_ci_lower"].to_numpy(), band["mean_ci_upper"].to_numpy()
+
+
+def _trend_text(trend: dict, target: float) -> str:
+    import numpy as np
+
+    x = np.asarray(trend["x"])
+    grid = np.linspace(x.min(), x.max(), 2001)
+    fit, mean, low, high = _band(trend, grid)
+    (b0, b1), (c1l, c1h) = fit.params, fit.conf_int(0.05)[1]
+    lines = [f"trend of the heaps in {trend['name']} ({trend['code']}), n = {len(x)} heaps:"]
+    for n in trend["probes"]:
+        extra = ", ".join([f"{len(trend['lumps'][n])} partly standing left out"] * bool(trend["lumps"][n])
+                          + [f"{k} {s}" for s, k in sorted(trend["failed"][n].items())])
+        heaps = [h for h, v in zip(trend["y"], trend["x"], strict=True) if v == trend["levels"][n]]
+        lines.append(f"  {trend['levels'][n]:g}: {statistics.fmean(heaps):.2f} deg over {len(heaps)} heaps ({n}"
+                     + (f"; {extra})" if extra else ")"))
+    lines.append(f"  line: {b0:.2f} {b1:+.2f} x deg (slope 95 % CI {c1l:+.2f} to {c1h:+.2f} deg per "
+                 f"{trend['unit'] or 'unit'}; "
+                 f"residual sd {np.sqrt(fit.scale):.2f} deg, R2 {fit.rsquared:.2f})")
+    fit_at = grid[np.argmin(np.abs(mean - target))] if mean.min() <= target <= mean.max() else None
+    inside = grid[(low <= target) & (target <= high)]
+    if inside.size == 0:
+        side = "above" if target > high.max() else "below"
+        lines.append(f"  the target {target:g} deg lies {side} the line's 95 % band over the whole span "
+                     f"{grid[0]:g}-{grid[-1]:g}: no value there calibrates")
+        return "\n".join(lines)
+    lo_open, hi_open = inside[0] == grid[0], inside[-1] == grid[-1]
+    at = f"the line meets it at {fit_at:.4g}" if fit_at is not None else "the line does not meet it within the span"
+    lines.append(f"  the target {target:g} deg: {at}; the 95 % band holds it for {trend['code']} in "
+                 f"{'<= ' if lo_open else ''}{inside[0]:.4g} to {inside[-1]:.4g}{' or more' if hi_open else ''}"
+                 + (" (open: the band still holds the target at the probes' edge)" if lo_open or hi_open else ""))
+    return "\n".join(lines)
+
+
+def _trend_plot(trend: dict, target: float, tol: float, fidelity: str, out: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    x = np.asarray(trend["x"])
+    grid = np.linspace(x.min(), x.max(), 201)
+    _, mean, low, high = _band(trend, grid)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.axhspan(target - tol, target + tol, color="tab:green", alpha=0.35, lw=0, label=f"target ± {tol:.2f}°")
+    ax.axhline(target, color="tab:green", lw=1)
+    ax.fill_between(grid, low, high, color="tab:blue", alpha=0.18, lw=0, label="line's 95 % confidence band")
+    ax.plot(grid, mean, color="tab:blue", lw=1.5, label="OLS line of the heaps")
+    ax.plot(x, trend["y"], "o", ms=4, color="0.4", label="a heap")
+    lumps = [(trend["levels"][n], a) for n in trend["probes"] for a in trend["lumps"][n]]
+    if lumps:
+        ax.plot(*zip(*lumps, strict=True), "x", ms=7, color="tab:red", label="partly standing (left out)")
+    ax.set_xlabel(f"{trend['name']} ({trend['code']}, {trend['unit'] or '-'})")
+    ax.set_ylabel("image angle of repose (deg)")
+    ax.set_title(f"Heaps at {fidelity} against {trend['code']}: {len(x)} heaps, {len(trend['probes'])} probes",
+                 fontsize=10)
+    ax.legend(fontsize=7, frameon=False)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, fidelity: str, out: Path) -> None:

@@ -260,6 +260,52 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     assert r.returncode == 2 and "its columns are not a probe record's" in r.stderr and "Traceback" not in r.stderr
 
 
+
+def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_line(tmp_path):
+    """``probe_record.py --trend G``: heaps on 30 + 100 G +- 1 deg at three levels (the default
+    0.06 one given by no parameter at all) put the target 42.3 deg at G = 0.123; a partly
+    standing lump is counted, not fitted; probes that differ in more than G are refused."""
+    import csv
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
+    columns = ("probe", "run", "seed", "fidelity", "status", "angle_deg", "angle_source", "partly_standing",
+               "steep_flanks", "n_flanks", "bulk_density_kg_m3", "particle_density_kg_m3", "wall_time_s",
+               "parameters", "inputs", "reason", "run_id", "liggghts_version")
+    rows = []
+    for probe, g, params in (("p006", 0.06, ""), ("p012", 0.12, "jkr_surface_energy=0.12"),
+                             ("p018", 0.18, "jkr_surface_energy=0.18"), ("other", 0.12, "jkr_surface_energy=0.12 "
+                                                                         "static_friction_straw_straw=1")):
+        for seed, dy in ((1, -1.0), (2, 1.0)):
+            rows.append({"probe": probe, "run": f"seed{seed}", "seed": seed, "fidelity": "standard",
+                         "status": "ok", "angle_deg": 30 + 100 * g + dy, "partly_standing": False,
+                         "parameters": params, "wall_time_s": 1000})
+    rows.append({"probe": "p018", "run": "seed3", "seed": 3, "fidelity": "standard", "status": "ok",
+                 "angle_deg": 61.0, "partly_standing": True, "parameters": "jkr_surface_energy=0.18"})
+    record = tmp_path / "rec.csv"
+    with record.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, columns, restval="")
+        w.writeheader()
+        w.writerows(rows)
+    plot = tmp_path / "trend.png"
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012", "p018",
+                        "--trend-plot", str(plot)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "trend of the heaps in jkr_surface_energy (G), n = 6 heaps:" in r.stdout
+    assert "0.06: 36.00 deg over 2 heaps (p006)" in r.stdout
+    assert "0.18: 48.00 deg over 2 heaps (p018; 1 partly standing left out)" in r.stdout
+    assert "line: 30.00 +100.00 x deg" in r.stdout and "R2 0.96" in r.stdout, r.stdout
+    assert "the line meets it at 0.123;" in r.stdout
+    band = r.stdout.split("holds it for G in ")[1].split()
+    assert 0.06 < float(band[0]) < 0.123 < float(band[2]) < 0.18, band  # closed on both sides
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "other"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "differ in more than jkr_surface_energy: static_friction_straw_straw 1.0 " \
+        "against default" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
 class _Html(HTMLParser):
     def __init__(self):
         super().__init__()
