@@ -149,7 +149,7 @@ def _out_of_range(predict, space: ParameterSpace, target: float, tol: float, see
 
 
 def _half_width(angles: np.ndarray) -> float:
-    return ci95_half_width(float(angles.std(ddof=1)) if len(angles) > 1 else 0.0, len(angles))
+    return ci95_half_width(float(angles.std(ddof=1)), len(angles)) if len(angles) > 1 else math.inf
 
 
 def _fit(x_low, y_low, x_high, y_high, two: bool, seed: int):
