@@ -271,7 +271,8 @@ def _trend(factor: str, names: list[str], probes: dict[str, list[dict]], embedde
     y = [h for n in names for h in _heaps(probes[n])]
     if len(y) < 3:
         raise InputError(f"{len(y)} heaps in all; a line with an interval needs three or more")
-    return {"name": name, "code": code, "unit": embedded.space.factor(name).unit, "probes": names, "levels": levels, "x": x, "y": y,
+    return {"name": name, "code": code, "unit": embedded.space.factor(name).unit, "probes": names,
+            "heaps": {n: _heaps(probes[n]) for n in names}, "levels": levels, "x": x, "y": y,
             "lumps": {n: [r["angle_deg"] for r in probes[n] if r["partly_standing"]] for n in names},
             "failed": {n: Counter(r["status"] for r in probes[n] if r["status"] != "ok") for n in names}}
 
@@ -297,8 +298,9 @@ def _trend_text(trend: dict, target: float) -> str:
     for n in trend["probes"]:
         extra = ", ".join([f"{len(trend['lumps'][n])} partly standing left out"] * bool(trend["lumps"][n])
                           + [f"{k} {s}" for s, k in sorted(trend["failed"][n].items())])
-        heaps = [h for h, v in zip(trend["y"], trend["x"], strict=True) if v == trend["levels"][n]]
-        lines.append(f"  {trend['levels'][n]:g}: {statistics.fmean(heaps):.2f} deg over {len(heaps)} heaps ({n}"
+        heaps = trend["heaps"][n]
+        at_level = f"{statistics.fmean(heaps):.2f} deg" if heaps else "no angle"
+        lines.append(f"  {trend['levels'][n]:g}: {at_level} over {len(heaps)} heaps ({n}"
                      + (f"; {extra})" if extra else ")"))
     lines.append(f"  line: {b0:.2f} {b1:+.2f} x deg (slope 95 % CI {c1l:+.2f} to {c1h:+.2f} deg per "
                  f"{trend['unit'] or 'unit'}; "
