@@ -37,6 +37,7 @@ import argparse
 import csv
 import json
 import statistics
+import tempfile
 from collections import Counter
 from pathlib import Path
 
@@ -74,6 +75,9 @@ def main() -> None:
     ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
     ap.add_argument("--trend-plot", type=Path, default=None, help="with --trend: draw the line and its band here (PNG)")
     a = ap.parse_args()
+    for flag, out in (("--plot", a.plot), ("--trend-plot", a.trend_plot)):
+        if out is not None and (why := _unwritable(out)):
+            ap.error(f"{flag} {out}: {why}; give a PNG path in a folder you can write")
     cfg = load_config(a.config)
     embedded = load_config()
     try:
@@ -111,6 +115,23 @@ def main() -> None:
     if a.plot:
         _plot(probes, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
         print(f"plot: {a.plot}")
+
+
+def _unwritable(out: Path) -> str | None:
+    """Why a plot cannot be written at ``out`` (checked before any work), else None."""
+    if out.suffix.lower() != ".png":
+        return "the plot is a PNG, so the name must end in .png"
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"its folder cannot be made ({exc.strerror})"
+    if out.is_dir():
+        return "it is a folder"
+    try:
+        tempfile.TemporaryFile(dir=out.parent).close()
+    except OSError as exc:
+        return f"its folder is not writable ({exc.strerror})"
+    return None
 
 
 def _row(result: Path, embedded) -> dict:

@@ -305,6 +305,9 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "differ in more than jkr_surface_energy: static_friction_straw_straw 1.0 " \
         "against default" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012",
+                        "--trend-plot", str(tmp_path / "trend.txt")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "must end in .png" in r.stderr and not (tmp_path / "trend.txt").exists()
 
 class _Html(HTMLParser):
     def __init__(self):
