@@ -5,16 +5,43 @@ spheres gone. ``strawcal.runner`` records a run as unstable when it lost more th
 ``LOST_SHARE_UNSTABLE`` of the most spheres it held (the strike-off's removals not counted,
 ``strawcal.runner.lost_spheres``). This script reads every ``log.liggghts`` under the folders
 or files given and prints how many logs it read, the largest share lost by a log the rule
-passes, the shares' distribution, and each log the rule flags. Usage:
+passes, the shares' distribution, and each log the rule flags, with where the runner's watch
+on a running log (``strawcal.runner._LogWatch``) stops such a run: LIGGGHTS flushes its log at
+the end of each ``run`` command, so at the latest there, after the run in which the count fell;
+and how long, by the log's own time stamps, the run went on after that point. Usage:
 
     python benchmarks/lost_spheres.py runs [more folders or log files ...]
 """
 
 import argparse
+import re
 import sys
+from datetime import datetime
 from pathlib import Path
 
-from strawcal.runner import LOST_SHARE_UNSTABLE, blew_up, lost_spheres
+from strawcal.runner import LOST_SHARE_UNSTABLE, SphereLedger, blew_up, lost_spheres
+
+_STAMP = re.compile(r"(?:finish time|Setting up run at) (\w{3} \w{3} +\d+ [\d:]{8} \d{4})")
+
+
+def _stamp(line: str) -> datetime | None:
+    m = _STAMP.search(line)
+    return datetime.strptime(" ".join(m.group(1).split()), "%a %b %d %H:%M:%S %Y") if m else None
+
+
+def watch_stop(text: str) -> tuple[int, float] | None:
+    """The step at which the watch stops a blown-up log (the end of the run in which it blew
+    up, where LIGGGHTS flushes the log) and the seconds the log went on after it, or None."""
+    ledger, stop, last = SphereLedger(), None, None
+    for line in text.splitlines():
+        ledger.feed(line)
+        if (t := _stamp(line)) is not None:
+            last = t
+            if stop is None and ledger.blown_up and line.startswith("Loop time"):
+                stop = (ledger.step, t)
+    if stop is None or last is None:
+        return None
+    return stop[0], (last - stop[1]).total_seconds()
 
 
 def main():
@@ -46,8 +73,15 @@ def main():
         for upto in (0.0, 0.001, 0.01, LOST_SHARE_UNSTABLE):
             n = sum(r[0] <= upto for r in passed)
             print(f"  lost at most {100 * upto:g} %: {n} logs")
+    saved = []
     for share, lost, peak, log in sorted(flagged, reverse=True):
         print(f"  FLAGGED {lost} of {peak} spheres ({100 * share:.1f} %): {log}")
+        if (stop := watch_stop(log.read_text(errors="replace"))) is not None:
+            saved.append(stop[1])
+            print(f"    the watch stops it at step {stop[0]}; the log went on {stop[1]:.0f} s after that")
+    if saved:
+        print(f"  the watch would have cut {sum(saved):.0f} s of LIGGGHTS time from the {len(saved)} "
+              f"flagged logs ({min(saved):.0f}-{max(saved):.0f} s each)")
 
 
 if __name__ == "__main__":

@@ -50,6 +50,21 @@ def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
     assert res["inputs"]["particles"]["curvature_deg"] == 0 and res["inputs"]["contact"]["tangential_reduce"]
 
 
+def test_the_blow_up_watch_reads_the_real_log_while_liggghts_writes_it(liggghts, tmp_path, monkeypatch):
+    # with every sphere count taken for a blow-up, the watch must stop the real binary at the
+    # first thermo table it flushes, in the fill, and record the run as unstable
+    from strawcal import runner
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.2)
+    monkeypatch.setattr(runner, "blew_up", lambda lost, peak: peak > 0)
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--no-views", "--out", str(out),
+                                  "--set", 'material.straw.density_mode="particle"'])
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable", res["reason"]
+    assert "strawcal stopped LIGGGHTS at step" in res["reason"] and "filled" not in res["phases"]
+    assert res["angle_deg"] is None and not (out / "final.dump").exists()
+
+
 def test_curved_straws_run_on_real_liggghts(liggghts, tmp_path):
     """A bent straw is a template LIGGGHTS accepts: its file holds the arc, and the run ends
     with a measured pile and records the curvature it ran with."""

@@ -50,12 +50,13 @@ def test_blow_up_is_unstable(fake_liggghts, tmp_path):
     assert res["status"] == "unstable" and "nan" in res["reason"]
 
 
-def _thermo_log(*rows_and_lines: str) -> str:
-    """A shell body writing a LIGGGHTS-like log.liggghts: thermo tables and the deck's prints."""
+def _thermo_log(*rows_and_lines: str, then: str = "exit 0") -> str:
+    """A shell body writing a LIGGGHTS-like log.liggghts (thermo tables and the deck's prints),
+    then running ``then``."""
     lines = []
     for item in rows_and_lines:
         lines.append("    Step    Atoms           vrms            top" if item == "table" else item)
-    return "printf '%s\\n' " + " ".join(f"'{x}'" for x in lines) + " > log.liggghts; exit 0"
+    return "printf '%s\\n' " + " ".join(f"'{x}'" for x in lines) + " > log.liggghts; " + then
 
 
 def test_spheres_thrown_out_of_the_domain_are_unstable_not_ok(fake_liggghts, tmp_path):
@@ -74,6 +75,39 @@ def test_spheres_thrown_out_of_the_domain_are_unstable_not_ok(fake_liggghts, tmp
     assert r.exit_code == 3 and res["status"] == "unstable" and res["angle_deg"] is None
     assert "20130 of 21084 spheres left the domain (95 %" in res["reason"]
     assert "timestep_rayleigh_fraction" in res["reason"]
+
+
+def test_a_blow_up_is_stopped_while_liggghts_runs_not_at_the_end_of_the_deck(fake_liggghts, tmp_path,
+                                                                            monkeypatch):
+    # a blown-up standard run rested on with its few hundred spheres for 1,000-2,000 s; here the
+    # fake hangs after the blow-up, so only the watch on the log ends it before the timeout
+    import os
+
+    from strawcal import runner
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.05)
+    fake_liggghts(_thermo_log(
+        "table", "       1    21084   0.0001   0.53", "    9181      954   15.07   0.54",
+        "Loop time of 1 on 1 procs for 9181 steps with 954 atoms", "table",
+        "    9182      954   14.2   0.54", then="echo $$ > pid.txt; sleep 60"))
+    r, out = _simulate(tmp_path, "--set", "fidelity.tiny.timeout_s=30")
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable", res["reason"]
+    assert "20130 of 21084 spheres left the domain (95 %" in res["reason"]
+    assert "strawcal stopped LIGGGHTS at step 9182" in res["reason"]
+    child = int((out / "pid.txt").read_text())
+    assert not os.path.exists(f"/proc/{child}") or "zombie" in open(f"/proc/{child}/status").read().lower()
+
+
+def test_a_healthy_run_is_not_stopped_by_the_watch(fake_liggghts, tmp_path, monkeypatch):
+    from strawcal import runner
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.05)
+    fake_liggghts(_thermo_log(  # the strike-off's removal is no loss; a partial last line is kept
+        "table", "       1    21084   0.0001   0.53", "Loop time of 1 on 1 procs for 1 steps with 21084 atoms",
+        "Deleted 3000 atoms, new total = 18084", "table", "       2    18000   0.0001   0.53",
+        then="sleep 0.5; printf '       3    18000   0.0001   0.5' >> log.liggghts; sleep 0.5; exit 7"))
+    r, out = _simulate(tmp_path)
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "failed" and "exited with status 7" in res["reason"]
 
 
 def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):

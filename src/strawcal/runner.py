@@ -111,35 +111,49 @@ _THERMO_ROW = re.compile(r"^\s*(\d+)\s+(\d+)\s+\S")
 _DELETED = re.compile(r"Deleted \d+ atoms, new total = (\d+)")
 
 
-def lost_spheres(log_text: str) -> tuple[int, int]:
-    """Spheres that vanished from the thermo output's atom count, and the most it held.
+class SphereLedger:
+    """Spheres that vanished from the thermo output's atom count, fed one log line at a time.
 
     The deck ignores lost atoms, so a blow-up that throws spheres out of the domain shows
     only as a falling count. Deliberate removals are not counted: ``delete_atoms`` (which
     prints its new total) and the rest of each body it cut, which LIGGGHTS removes in the
-    run that follows, before the deck's next phase line. Give it one copy of the output
+    run that follows, before the deck's next phase line. Feed it one copy of the output
     (the log file, not the log and stdout together).
     """
-    prev: int | None = None
-    lost = peak = 0
-    in_table = removing = False
-    for line in log_text.splitlines():
-        head = line.split()
-        if head[:2] == ["Step", "Atoms"]:
-            in_table = True
+
+    def __init__(self) -> None:
+        self.lost = self.peak = 0
+        self.step: int | None = None  # the last thermo row's step
+        self._prev: int | None = None
+        self._in_table = self._removing = False
+
+    def feed(self, line: str) -> None:
+        if line.split()[:2] == ["Step", "Atoms"]:
+            self._in_table = True
         elif line.startswith("Loop time"):
-            in_table = False
+            self._in_table = False
         elif m := _DELETED.search(line):
-            prev, removing = int(m.group(1)), True
+            self._prev, self._removing = int(m.group(1)), True
         elif line.startswith("STRAWCAL phase="):
-            removing = False
-        elif in_table and (m := _THERMO_ROW.match(line)):
-            atoms = int(m.group(2))
-            peak = max(peak, atoms)
-            if prev is not None and atoms < prev and not removing:
-                lost += prev - atoms
-            prev = atoms
-    return lost, peak
+            self._removing = False
+        elif self._in_table and (m := _THERMO_ROW.match(line)):
+            self.step, atoms = int(m.group(1)), int(m.group(2))
+            self.peak = max(self.peak, atoms)
+            if self._prev is not None and atoms < self._prev and not self._removing:
+                self.lost += self._prev - atoms
+            self._prev = atoms
+
+    @property
+    def blown_up(self) -> bool:
+        return blew_up(self.lost, self.peak)
+
+
+def lost_spheres(log_text: str) -> tuple[int, int]:
+    """Spheres lost from the atom count of a whole log, and the most it held (`SphereLedger`)."""
+    ledger = SphereLedger()
+    for line in log_text.splitlines():
+        ledger.feed(line)
+    return ledger.lost, ledger.peak
 
 
 def blew_up(lost: int, peak: int) -> bool:
@@ -228,7 +242,8 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     argv = [binary, "-in", deck_name, "-log", LOG_NAME, "-echo", "none"]
     start = time.perf_counter()
     returncode: int | None = None
-    timed_out = False
+    timed_out = stopped = False
+    watch = _LogWatch(log_path)
     with open(run_dir / STDOUT_NAME, "wb") as out:
         try:
             proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
@@ -239,9 +254,12 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
         with _LIVE_LOCK:
             _LIVE.add(proc)
         try:
-            returncode = _wait(proc, timeout_s)
+            returncode = _wait(proc, timeout_s, watch)
         except subprocess.TimeoutExpired:
             timed_out = True
+            _kill_group(proc)
+        except _BlownUp:
+            stopped = True
             _kill_group(proc)
         except BaseException:
             _kill_group(proc)  # Ctrl-C or a killed campaign must not leave LIGGGHTS running
@@ -263,6 +281,10 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
 
     if timed_out:
         status, reason = "timeout", f"LIGGGHTS ran past the {timeout_s:g} s timeout and was killed"
+    elif stopped:
+        why = _instability(text, phases, texts.get(LOG_NAME, "")) or "the simulation blew up"
+        status, reason = "unstable", (f"{why}; strawcal stopped LIGGGHTS at step {watch.ledger.step}, "
+                                      f"{wall:.0f} s in, instead of running the deck to its end")
     elif errors:
         status, reason = "failed", f"LIGGGHTS error: {errors[0]}"
     elif returncode != 0:
@@ -277,19 +299,64 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     return RunOutcome(status, reason, returncode, wall, log, phases, warnings)
 
 
-def _wait(proc: subprocess.Popen, timeout_s: float) -> int:
+class _BlownUp(Exception):
+    """Raised by `_wait` when the log being written shows a blow-up."""
+
+
+class _LogWatch:
+    """Follows the log LIGGGHTS writes (it flushes the file at the end of each ``run``) and
+    counts its lost spheres, so that a blown-up run is stopped there instead of resting
+    on with a few hundred spheres to the end of the deck (1,000-2,000 s at standard)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.ledger = path, SphereLedger()
+        self._offset, self._partial = 0, b""
+
+    def blown_up(self) -> bool:
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self._offset)
+                data = fh.read()
+        except OSError:
+            return False
+        self._offset += len(data)
+        *lines, self._partial = (self._partial + data).split(b"\n")
+        for line in lines:
+            self.ledger.feed(line.decode(errors="replace"))
+        return self.ledger.blown_up
+
+
+WATCH_INTERVAL_S = 5.0  # how often a running simulation's log is read for a blow-up
+
+
+def _wait(proc: subprocess.Popen, timeout_s: float, watch: _LogWatch | None = None) -> int:
     """Wait for the process, waking the moment it exits (a pidfd on Linux; Popen.wait's
-    polling, which sleeps up to 50 ms at a time, elsewhere)."""
+    polling, which sleeps up to 50 ms at a time, elsewhere), and every `WATCH_INTERVAL_S` to
+    read ``watch``'s log: raises `_BlownUp` when it shows a blow-up."""
+    deadline = time.monotonic() + timeout_s
     try:
         fd = os.pidfd_open(proc.pid)
     except (AttributeError, OSError):
-        return proc.wait(timeout=timeout_s)
+        fd = None
     try:
-        if not select.select([fd], [], [], timeout_s)[0]:
-            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise subprocess.TimeoutExpired(proc.args, timeout_s)
+            step = min(left, WATCH_INTERVAL_S) if watch is not None else left
+            if fd is not None:
+                if select.select([fd], [], [], step)[0]:
+                    return proc.wait()
+            else:
+                try:
+                    return proc.wait(timeout=step)
+                except subprocess.TimeoutExpired:
+                    pass
+            if watch is not None and watch.blown_up():
+                raise _BlownUp
     finally:
-        os.close(fd)
-    return proc.wait()
+        if fd is not None:
+            os.close(fd)
 
 
 def kill_all() -> int:
