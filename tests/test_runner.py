@@ -125,7 +125,9 @@ def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):
     assert _instability(log, {}) is None
     # 1,500 spheres gone from the resting pile are no removal of the deck's: a blow-up
     rest = log.replace("STRAWCAL phase=done", "    Step    Atoms           vrms            top\n"
-                       "   84000    18584   3.2   0.35\nSTRAWCAL phase=done")
+                       "   84000    18584   3.2   0.35\nLoop time of 9 on 1 procs for 84000 steps with "
+                       "18584 atoms, finish time Mon Dec 21 00:30:43 2026\n"
+                       "Setting up run at Mon Dec 21 00:31:17 2026\nSTRAWCAL phase=done")
     assert lost_spheres(rest) == (1506, 21084)
     assert _instability(rest, {}).startswith("1506 of 21084 spheres left the domain (7 %")
     # benchmarks/lost_spheres.py prints the same figures over a store's logs
@@ -141,6 +143,7 @@ def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):
     assert "2 logs; the rule (more than 5 % of the spheres lost) flags 1" in out
     assert "largest loss it passes: 6 of 21084 spheres (0.03 %)" in out
     assert "FLAGGED 1506 of 21084 spheres (7.1 %)" in out and "blown" in out
+    assert "the watch stops it at step 84000; the log went on 34 s after that" in out
 
 
 def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
