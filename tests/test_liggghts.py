@@ -21,6 +21,9 @@ def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "ok", res["reason"]
     assert 5 < res["angle_deg"] < 85
+    # the progress it printed from the log LIGGGHTS was writing: every phase, in order
+    said = [x.split("] ")[1].split()[0] for x in r.output.splitlines() if x.startswith("  [") and "next:" in x]
+    assert said == ["settled", "filled", "lifted", "rest", "done"], r.output
     for key in ("reason", "parameters", "seed", "fidelity", "n_particles", "simulated_time_s",
                 "wall_time_s", "angle_sd_deg"):
         assert key in res

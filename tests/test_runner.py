@@ -110,6 +110,31 @@ def test_a_healthy_run_is_not_stopped_by_the_watch(fake_liggghts, tmp_path, monk
     assert res["status"] == "failed" and "exited with status 7" in res["reason"]
 
 
+def test_simulate_reports_each_phase_and_a_heartbeat_while_liggghts_runs(fake_liggghts, tmp_path,
+                                                                          monkeypatch):
+    from strawcal import runner
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.05)
+    monkeypatch.setattr(runner, "HEARTBEAT_S", 0.3)
+    table = "    Step    Atoms           vrms            top"
+
+    def add(*lines):
+        return "printf '%s\\n' " + " ".join(f"'{x}'" for x in lines) + " >> log.liggghts; sleep 0.6; "
+    fake_liggghts(add(table, "       1    2000   0.1   0.5", "Loop time of 1 on 1 procs for 1 steps")
+                  + add(table, "    1750    2000   0.1   0.4", "Loop time of 1 on 1 procs for 1749 steps")
+                  + add("STRAWCAL phase=settled step=1750 vrms=0.00340886660774847 top=0.2")
+                  + add("STRAWCAL phase=filled step=1800 top=0.18", "STRAWCAL phase=lifted step=3000 vrms=0.3")
+                  + add("STRAWCAL phase=rest reached=yes step=5000 vrms=0.004", "STRAWCAL phase=done step=5000")
+                  + "exit 0")
+    r, out = _simulate(tmp_path)
+    lines = [x for x in r.output.splitlines() if x.startswith("  [")]
+    assert any("step 1750" in x and "filling the cylinder" in x for x in lines), r.output  # a heartbeat
+    said = [x.split("] ")[1].split()[0] for x in lines if "next:" in x]
+    assert said == ["settled", "filled", "lifted", "rest", "done"], r.output
+    assert "settled (rms velocity 0.00341 m/s) at step 1750" in r.output
+    assert "rest (at rest, rms velocity 0.004 m/s)" in r.output and "next: measuring the pile" in r.output
+    assert f"LIGGGHTS runs in {out}" in r.output
+
+
 def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):
     from strawcal.runner import _instability, lost_spheres
     log = "\n".join([

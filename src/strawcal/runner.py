@@ -18,6 +18,7 @@ import signal
 import subprocess
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -124,6 +125,7 @@ class SphereLedger:
     def __init__(self) -> None:
         self.lost = self.peak = 0
         self.step: int | None = None  # the last thermo row's step
+        self.atoms: int | None = None  # and its atom count
         self._prev: int | None = None
         self._in_table = self._removing = False
 
@@ -137,7 +139,8 @@ class SphereLedger:
         elif line.startswith("STRAWCAL phase="):
             self._removing = False
         elif self._in_table and (m := _THERMO_ROW.match(line)):
-            self.step, atoms = int(m.group(1)), int(m.group(2))
+            self.step = int(m.group(1))
+            self.atoms = atoms = int(m.group(2))
             self.peak = max(self.peak, atoms)
             if self._prev is not None and atoms < self._prev and not self._removing:
                 self.lost += self._prev - atoms
@@ -233,8 +236,9 @@ def _die_with_parent(parent_pid: int):
 
 
 def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: str | None = None,
-                 ) -> RunOutcome:
-    """Run one deck and classify the outcome (never raises for a failing simulation)."""
+                 progress: Callable[[Progress], None] | None = None) -> RunOutcome:
+    """Run one deck and classify the outcome (never raises for a failing simulation);
+    ``progress`` hears of each phase it reaches (`Progress`)."""
     binary = find_liggghts(executable)
     run_dir = Path(run_dir)
     log_path = run_dir / LOG_NAME
@@ -243,7 +247,7 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
     start = time.perf_counter()
     returncode: int | None = None
     timed_out = stopped = False
-    watch = _LogWatch(log_path)
+    watch = _LogWatch(log_path, progress)
     with open(run_dir / STDOUT_NAME, "wb") as out:
         try:
             proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=subprocess.STDOUT,
@@ -255,6 +259,7 @@ def run_liggghts(run_dir: Path, deck_name: str, timeout_s: float, executable: st
             _LIVE.add(proc)
         try:
             returncode = _wait(proc, timeout_s, watch)
+            watch.poll()  # the phases of the last flush, for progress
         except subprocess.TimeoutExpired:
             timed_out = True
             _kill_group(proc)
@@ -303,16 +308,32 @@ class _BlownUp(Exception):
     """Raised by `_wait` when the log being written shows a blow-up."""
 
 
+@dataclass(frozen=True)
+class Progress:
+    """What a running simulation's log shows: a deck phase just reached (``phase``, with the
+    fields of its ``STRAWCAL phase=`` line) or, with ``phase`` None, a heartbeat."""
+
+    wall_s: float
+    step: int | None            # the last thermo row's step
+    atoms: int | None           # and its atom count
+    phase: str | None = None
+    fields: dict[str, str] = field(default_factory=dict)
+
+
 class _LogWatch:
-    """Follows the log LIGGGHTS writes (it flushes the file at the end of each ``run``) and
-    counts its lost spheres, so that a blown-up run is stopped there instead of resting
-    on with a few hundred spheres to the end of the deck (1,000-2,000 s at standard)."""
+    """Follows the log LIGGGHTS writes (it flushes the file at the end of each ``run``),
+    counts its lost spheres, so that a blown-up run is stopped there instead of resting on
+    with a few hundred spheres to the end of the deck, and tells ``progress`` of each phase
+    line and, every `HEARTBEAT_S` without one, of the last step reached."""
 
-    def __init__(self, path: Path) -> None:
-        self.path, self.ledger = path, SphereLedger()
+    def __init__(self, path: Path, progress: Callable[[Progress], None] | None = None) -> None:
+        self.path, self.ledger, self.progress = path, SphereLedger(), progress
         self._offset, self._partial = 0, b""
+        self._start = self._said = time.perf_counter()
+        self._said_step: int | None = None
 
-    def blown_up(self) -> bool:
+    def poll(self) -> bool:
+        """Read what the log gained since the last call; whether it shows a blow-up."""
         try:
             with open(self.path, "rb") as fh:
                 fh.seek(self._offset)
@@ -321,12 +342,24 @@ class _LogWatch:
             return False
         self._offset += len(data)
         *lines, self._partial = (self._partial + data).split(b"\n")
-        for line in lines:
-            self.ledger.feed(line.decode(errors="replace"))
+        now = time.perf_counter()
+        for raw in lines:
+            line = raw.decode(errors="replace")
+            self.ledger.feed(line)
+            if self.progress is not None and (m := _PHASE.match(line)):
+                self._tell(now, m.group(1), dict(kv.split("=", 1) for kv in m.group(2).split() if "=" in kv))
+        if (self.progress is not None and now - self._said >= HEARTBEAT_S
+                and self.ledger.step not in (None, self._said_step)):
+            self._tell(now, None, {})
         return self.ledger.blown_up
 
+    def _tell(self, now: float, phase: str | None, fields: dict[str, str]) -> None:
+        self._said, self._said_step = now, self.ledger.step
+        self.progress(Progress(now - self._start, self.ledger.step, self.ledger.atoms, phase, fields))
 
-WATCH_INTERVAL_S = 5.0  # how often a running simulation's log is read for a blow-up
+
+WATCH_INTERVAL_S = 2.0  # how often a running simulation's log is read for a blow-up
+HEARTBEAT_S = 60.0  # the longest a progress callback waits for news while the steps advance
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float, watch: _LogWatch | None = None) -> int:
@@ -352,7 +385,7 @@ def _wait(proc: subprocess.Popen, timeout_s: float, watch: _LogWatch | None = No
                     return proc.wait(timeout=step)
                 except subprocess.TimeoutExpired:
                     pass
-            if watch is not None and watch.blown_up():
+            if watch is not None and watch.poll():
                 raise _BlownUp
     finally:
         if fd is not None:

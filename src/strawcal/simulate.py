@@ -25,7 +25,7 @@ from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, ru
 from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, no_angle_status, pile_shape, profile_angle
-from .runner import STDOUT_NAME, find_liggghts, liggghts_version, run_liggghts, tail
+from .runner import STDOUT_NAME, Progress, find_liggghts, liggghts_version, run_liggghts, tail
 from .store import RESULT_NAME, atomic_write_json, atomic_write_text, json_safe
 
 STATUSES = ("ok", "failed", "timeout", "unstable", "standing")
@@ -127,7 +127,8 @@ def simulate(config: Config, parameters: dict[str, float], *, seed: int, fidelit
 
     The run fills its own packing. A bulk-matched particle density is found first by
     fill-only runs (``strawcal.density``), cached in ``density_cache`` (default:
-    $XDG_CACHE_HOME/strawcal/density); ``log`` receives its progress lines.
+    $XDG_CACHE_HOME/strawcal/density); ``log`` receives its progress lines and those of the
+    run: each phase of the deck it reaches, and at least once a minute the step it is at.
     """
     from .density import default_cache_dir, resolve_density
 
@@ -149,13 +150,51 @@ def simulate(config: Config, parameters: dict[str, float], *, seed: int, fidelit
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SimulationError(f"cannot create run directory {str(out)!r}: {exc.strerror}") from None
-    return execute_run(config, spec, run_id, version, out, executable, render_views)
+    return execute_run(config, spec, run_id, version, out, executable, render_views, log=log)
+
+
+# what the deck does after each phase line it prints (templates/repose.in.j2)
+_NEXT = {None: "filling the cylinder", "settled": "striking the fill off at the rim",
+         "filled": "lifting the cylinder", "lifted": "the column collapses and comes to rest",
+         "rest": "writing the pile", "done": "measuring the pile"}
+
+
+def _said(key: str, value: str) -> str:
+    if key == "reached":
+        return "at rest" if value == "yes" else "not at rest by the rest time limit"
+    try:
+        return f"rms velocity {float(value):.3g} m/s"
+    except ValueError:
+        return f"rms velocity {value}"
+
+
+def progress_lines(log, timestep_s: float, run_dir: Path, checkpoints: bool = False):
+    """A `Progress` callback for ``run_liggghts`` that writes one line per phase and
+    heartbeat to ``log``: wall seconds, the step and the simulated time, what comes next
+    (``checkpoints``: the deck rests on after its pile to ``rest_checkpoints_s``)."""
+    state: dict[str, str | None] = {"phase": None}
+    following = {**_NEXT, "rest": "resting on to the checkpoints"} if checkpoints else _NEXT
+
+    def show(p: Progress) -> None:
+        at = (f"step {p.step}, {p.step * timestep_s:.3f} s simulated, {p.atoms} spheres"
+              if p.step is not None else "starting")
+        if p.phase is None:
+            log(f"  [{p.wall_s:5.0f} s] {at}: {following.get(state['phase'], 'resting on')}")
+            return
+        state["phase"] = p.phase
+        said = ", ".join(_said(k, v) for k, v in p.fields.items() if k in ("vrms", "reached"))
+        log(f"  [{p.wall_s:5.0f} s] {p.phase}" + (f" ({said})" if said else "")
+            + f" at {at}; next: {following.get(p.phase, 'resting on')}")
+
+    log(f"  LIGGGHTS runs in {run_dir} (its log: {run_dir / 'log.liggghts'})")
+    return show
 
 
 def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: Path,
                 executable: str | None, render_views: bool = True,
-                packing_dir: Path | None = None) -> RunResult:
-    """Write the deck into an existing empty ``out`` and run it (the store calls this too).
+                packing_dir: Path | None = None, log=None) -> RunResult:
+    """Write the deck into an existing empty ``out`` and run it (the store calls this too);
+    ``log``, when given, hears of the run's progress (`progress_lines`).
 
     A "lift" run starts from the restart file of its packing in ``packing_dir``, which is
     linked (or copied) into ``out`` so that the run folder reruns by hand on its own.
@@ -188,7 +227,9 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     if render_views:  # load OpenCV while LIGGGHTS runs, not after it
         threading.Thread(target=importlib.import_module, args=("strawcal.render",), daemon=True).start()
     try:
-        outcome = run_liggghts(out, DECK_NAME, fid.timeout_s, executable)
+        outcome = run_liggghts(out, DECK_NAME, fid.timeout_s, executable,
+                               None if log is None else progress_lines(log, ctx["timestep"], out,
+                                                                       bool(ctx["rest_checkpoints"])))
     except BaseException:
         # interrupted: leave the folder recognisably unfinished (no result.json)
         raise
