@@ -135,6 +135,22 @@ def test_simulate_reports_each_phase_and_a_heartbeat_while_liggghts_runs(fake_li
     assert f"LIGGGHTS runs in {out}" in r.output
 
 
+def test_a_failing_progress_callback_does_not_cost_the_run(fake_liggghts, tmp_path, monkeypatch):
+    from strawcal import runner
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.05)
+    fake_liggghts(_thermo_log("STRAWCAL phase=settled step=1 vrms=0.1 top=0.1",
+                              then="sleep 0.5; echo 'STRAWCAL phase=done step=2' >> log.liggghts; exit 0"))
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "in.repose").write_text("")
+    calls = []
+
+    def broken(p):
+        calls.append(p.phase)
+        raise BrokenPipeError("stderr closed")
+    outcome = runner.run_liggghts(tmp_path / "run", "in.repose", 30, progress=broken)
+    assert outcome.status == "ok" and "done" in outcome.phases and calls == ["settled"]
+
+
 def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):
     from strawcal.runner import _instability, lost_spheres
     log = "\n".join([

@@ -4,6 +4,8 @@
 shell), with a wall-clock timeout, the LIGGGHTS log in ``log.liggghts`` and stdout/stderr in
 ``stdout.txt``. It never raises for a simulation that ran and failed: the outcome is a
 ``RunOutcome`` with a status and a reason. Only an unusable set-up (no binary) raises.
+While LIGGGHTS runs, the log is read every ``WATCH_INTERVAL_S``: a run whose sphere count
+shows a blow-up is stopped there, and a ``progress`` callback hears of each phase reached.
 """
 
 from __future__ import annotations
@@ -355,7 +357,10 @@ class _LogWatch:
 
     def _tell(self, now: float, phase: str | None, fields: dict[str, str]) -> None:
         self._said, self._said_step = now, self.ledger.step
-        self.progress(Progress(now - self._start, self.ledger.step, self.ledger.atoms, phase, fields))
+        try:
+            self.progress(Progress(now - self._start, self.ledger.step, self.ledger.atoms, phase, fields))
+        except Exception:  # a closed terminal or pipe must not cost the simulation
+            self.progress = None
 
 
 WATCH_INTERVAL_S = 2.0  # how often a running simulation's log is read for a blow-up
