@@ -17,7 +17,8 @@ From the whole record it prints per probe the runs by status, the heaps' mean +-
 their 95 % CI, the difference from the target and the equivalence verdict
 (``strawcal.verdict.equivalence_verdict``: partly standing and standing columns counted,
 not in the mean), how many heaps a 95 % CI half-width of ``--half-width`` would take at that
-scatter (``strawcal.verdict.seeds_for_half_width``) and how long, and with ``--plot`` draws
+scatter (``strawcal.verdict.seeds_for_half_width``) and how long, how often a column gave no
+heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 
 ``--trend FACTOR PROBE PROBE ...`` fits a straight line (statsmodels OLS) to the heaps of
@@ -240,7 +241,21 @@ def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float
             f"{statistics.median(walls):.0f} s a run" if walls else "")
     return (f"{head}\n  {what}{inputs}\n  heaps {', '.join(f'{x:.2f}' for x in heaps)}\n  {v.sentence()}; "
             f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target\n  a 95 % CI half-width of "
-            f"{half_width:g} deg at this sd (of {len(heaps)} heaps) takes about {need} heaps{cost}{wall}")
+            f"{half_width:g} deg at this sd (of {len(heaps)} heaps) takes about {need} heaps{cost}"
+            f"\n  {_rates(runs, v)}{wall}")
+
+
+def _rates(runs: list[dict], v) -> str:
+    """How often a column gave no heap and a run blew up, with Clopper-Pearson 95 % CIs."""
+    from scipy import stats
+
+    def share(k: int, n: int) -> str:
+        ci = stats.binomtest(k, n).proportion_ci(0.95)
+        return f"{k} of {n} ({100 * ci.low:.0f}-{100 * ci.high:.0f} %)"
+    no_heap = v.n_standing + v.n_partly_standing
+    blown = sum(r["status"] == "unstable" for r in runs)
+    return (f"no heap (stood or partly stood): {share(no_heap, v.n_finished)} of the finished columns; "
+            f"blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
 
 
 def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) -> str:
