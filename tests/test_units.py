@@ -358,3 +358,23 @@ def test_html_report_is_well_formed_and_says_what_the_markdown_says(config, tmp_
     for sentence in ("Significant at p < 0.1: C, G, E", "stationary point", "one-standard-error rule"):
         assert sentence.lower() in md.lower() and sentence.lower() in text
     assert "rotatable, alpha 1.6818 (from the data)" in md
+
+
+def test_status_says_how_far_each_unfinished_run_has_got(tmp_path):
+    """``strawcal status`` reads an unfinished run's log: the last deck phase and step it shows."""
+    from strawcal.status import campaign_status, status_text
+    runs = tmp_path / "camp" / "runs"
+    for name, log in (("a1", "    Step    Atoms           vrms            top\n    1750    2000   0.1   0.4\n"
+                             "Loop time of 1 on 1 procs for 1750 steps\nSTRAWCAL phase=settled step=1750 vrms=0.01\n"
+                             "    Step    Atoms           vrms            top\n    3500    1900   0.2   0.3\n"
+                             "    5250    1900   0.2"),  # the last row half-written
+                      ("b2", None)):
+        (runs / name).mkdir(parents=True)
+        (runs / name / "in.repose").write_text("")
+        if log is not None:
+            (runs / name / "log.liggghts").write_text(log)
+    st = campaign_status(tmp_path / "camp")
+    where = {rid: w for rid, _, w in st.unfinished}
+    assert where == {"runs/a1": "past settled, step 3500", "runs/b2": ""}
+    text = status_text(st)
+    assert "runs/a1 (" in text and "; past settled, step 3500)" in text and "left unfinished" in text

@@ -330,6 +330,7 @@ class _LogWatch:
 
     def __init__(self, path: Path, progress: Callable[[Progress], None] | None = None) -> None:
         self.path, self.ledger, self.progress = path, SphereLedger(), progress
+        self.phase: str | None = None  # the last deck phase the log showed
         self._offset, self._partial = 0, b""
         self._start = self._said = time.perf_counter()
         self._said_step: int | None = None
@@ -348,8 +349,10 @@ class _LogWatch:
         for raw in lines:
             line = raw.decode(errors="replace")
             self.ledger.feed(line)
-            if self.progress is not None and (m := _PHASE.match(line)):
-                self._tell(now, m.group(1), dict(kv.split("=", 1) for kv in m.group(2).split() if "=" in kv))
+            if m := _PHASE.match(line):
+                self.phase = m.group(1)
+                if self.progress is not None:
+                    self._tell(now, m.group(1), dict(kv.split("=", 1) for kv in m.group(2).split() if "=" in kv))
         if (self.progress is not None and now - self._said >= HEARTBEAT_S
                 and self.ledger.step not in (None, self._said_step)):
             self._tell(now, None, {})
@@ -361,6 +364,13 @@ class _LogWatch:
             self.progress(Progress(now - self._start, self.ledger.step, self.ledger.atoms, phase, fields))
         except Exception:  # a closed terminal or pipe must not cost the simulation
             self.progress = None
+
+
+def log_position(log_path: str | Path) -> tuple[str | None, int | None]:
+    """The last deck phase a (running) run's log shows, and the last step it printed."""
+    watch = _LogWatch(Path(log_path))
+    watch.poll()
+    return watch.phase, watch.ledger.step
 
 
 WATCH_INTERVAL_S = 2.0  # how often a running simulation's log is read for a blow-up

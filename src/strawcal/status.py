@@ -21,6 +21,7 @@ from typing import Any
 import pandas as pd
 
 from .errors import InputError, StrawcalError
+from .runner import LOG_NAME, log_position
 from .stages.artifacts import (
     STAGES,
     BOSummary,
@@ -117,7 +118,7 @@ class CampaignStatus:
     journal: dict[str, Any] | None
     stages: list[StageState]
     finished: dict[str, int]     # status -> count in the run store
-    unfinished: list[tuple[str, float]]  # (run id, seconds since its deck was written)
+    unfinished: list[tuple[str, float, str]]  # (run id, seconds since its deck was written, where its log is)
     packings: int
     failed_attempts: int
     now: float = field(default_factory=time.time)
@@ -191,12 +192,18 @@ def campaign_status(folder: Path) -> CampaignStatus:
             else:
                 deck = run / "in.repose"
                 started = deck.stat().st_mtime if deck.is_file() else run.stat().st_mtime
-                unfinished.append((run.relative_to(folder).as_posix(), now - started))
+                unfinished.append((run.relative_to(folder).as_posix(), now - started, _where(run / LOG_NAME)))
     packings = sum(1 for p in (folder / "packings").glob("*/" + RESULT_NAME)) if (folder / "packings").is_dir() else 0
     attempts = sum(1 for _ in (folder / "runs" / "failed-attempts").glob("*/*")) \
         if (folder / "runs" / "failed-attempts").is_dir() else 0
     return CampaignStatus(folder, holder, journal, stages, finished, sorted(unfinished, key=lambda u: u[1]),
                           packings, attempts, now)
+
+
+def _where(log: Path) -> str:
+    """How far an unfinished run's log has got: "lifted, step 115217", "step 14001" or ""."""
+    phase, step = log_position(log)
+    return ", ".join(x for x in (f"past {phase}" if phase else "", f"step {step}" if step is not None else "") if x)
 
 
 def _dur(s: float | None) -> str:
@@ -242,5 +249,6 @@ def status_text(st: CampaignStatus) -> str:
     if st.unfinished:
         label = "running" if st.running else "left unfinished (redone when the campaign resumes)"
         out.append(f"{len(st.unfinished)} {label}: " + ", ".join(
-            f"{rid} ({_dur(age)})" for rid, age in st.unfinished[:6]) + (" ..." if len(st.unfinished) > 6 else ""))
+            f"{rid} ({_dur(age)}{'; ' + where if where else ''})" for rid, age, where in st.unfinished[:6])
+            + (" ..." if len(st.unfinished) > 6 else ""))
     return "\n".join(out)
