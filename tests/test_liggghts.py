@@ -454,3 +454,30 @@ def test_flexible_stems_reads_what_the_real_binary_offers(liggghts):
     assert float(without.split("pitch")[1].split("mm")[0]) > 3.0, without  # pushed apart
     assert "angle_style harmonic refused: True" in r.stdout
     assert "bends 2.33 um" in r.stdout and "35 times shorter" in r.stdout
+
+
+def test_rest_time_benchmark_measures_the_angle_on_real_paraview_frames(liggghts, tmp_path):
+    # two real tiny heaps with frames kept through lift and rest: the angle of each frame after
+    # the lift, against the final angle, per time bin; the last frame lies where the pile rests
+    import re
+    import subprocess
+    import sys
+
+    for seed in (1, 2):
+        r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", str(seed), "--set",
+                                      'material.straw.density_mode="particle"', "--set", 'fidelity.tiny.vtk="series"',
+                                      "--out", str(tmp_path / "probe" / f"seed{seed}")])
+        assert r.exit_code == 0, r.output
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "rest_time.py"
+    plot = tmp_path / "rest.png"
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "probe"), "--within", "30", "--plot", str(plot)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "2 heaps with frames every 0.02 s after the lift" in r.stdout, r.stdout
+    finals = re.findall(r"final ([\d.]+) deg \(stored ([\d.]+)\)", r.stdout)
+    assert len(finals) == 2 and all(a == b for a, b in finals)  # measured as the run measured its pile
+    assert re.search(r"^\s+0\.00- 0\.02\s+2\s+[+-]\d", r.stdout, re.M), r.stdout
+    assert "every 95 % CI lies within +-30 deg of the final angle" in r.stdout
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = subprocess.run([sys.executable, str(script), str(tmp_path), "--within", "0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--within 0: must be a positive number" in r.stderr
