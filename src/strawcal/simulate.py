@@ -25,7 +25,7 @@ from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, ru
 from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, no_angle_status, pile_shape, profile_angle
-from .runner import STDOUT_NAME, Progress, find_liggghts, liggghts_version, run_liggghts, tail
+from .runner import LOG_NAME, STDOUT_NAME, Progress, find_liggghts, liggghts_version, run_liggghts, tail
 from .store import RESULT_NAME, atomic_write_json, atomic_write_text, json_safe
 
 STATUSES = ("ok", "failed", "timeout", "unstable", "standing")
@@ -186,7 +186,7 @@ def progress_lines(log, timestep_s: float, run_dir: Path, checkpoints: bool = Fa
         log(f"  [{p.wall_s:5.0f} s] {p.phase}" + (f" ({said})" if said else "")
             + f" at {at}; next: {following.get(p.phase, 'resting on')}")
 
-    log(f"  LIGGGHTS runs in {run_dir} (its log: {run_dir / 'log.liggghts'})")
+    log(f"  LIGGGHTS runs in {run_dir} (its log: {run_dir / LOG_NAME})")
     return show
 
 

@@ -201,7 +201,7 @@ def campaign_status(folder: Path) -> CampaignStatus:
 
 
 def _where(log: Path) -> str:
-    """How far an unfinished run's log has got: "lifted, step 115217", "step 14001" or ""."""
+    """How far an unfinished run's log has got: "past lifted, step 115217", "step 14001" or ""."""
     phase, step = log_position(log)
     return ", ".join(x for x in (f"past {phase}" if phase else "", f"step {step}" if step is not None else "") if x)
 
