@@ -25,7 +25,15 @@ from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, ru
 from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
 from .geometric import is_standing, no_angle_status, pile_shape, profile_angle
-from .runner import LOG_NAME, STDOUT_NAME, Progress, find_liggghts, liggghts_version, run_liggghts, tail
+from .runner import (
+    LOG_NAME,
+    STDOUT_NAME,
+    Progress,
+    find_liggghts,
+    liggghts_version,
+    run_liggghts,
+    tail,
+)
 from .store import RESULT_NAME, atomic_write_json, atomic_write_text, json_safe
 
 STATUSES = ("ok", "failed", "timeout", "unstable", "standing")
