@@ -75,6 +75,18 @@ def run_curve(run_dir: Path) -> dict | None:
             "rest_s": (rested - lifted) * dt, "interval_s": spacing * dt}
 
 
+def _set_from(curve: list[tuple[float, float | None]], final: float, within: float) -> float | None:
+    """The earliest frame time from which every later frame's angle lies within ``within``
+    of ``final`` (frames without an angle skipped), or None."""
+    angled = [(t, x) for t, x in curve if x is not None]
+    start = None
+    for t, x in reversed(angled):
+        if abs(x - final) > within:
+            break
+        start = t
+    return start
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("folders", nargs="+", type=Path, help="folders searched for runs (result.json) with frames")
@@ -94,13 +106,27 @@ def main():
     bins: dict[int, list[float]] = {}
     for c in curves:
         for t, angle in c["curve"]:
+            if angle is None:  # no flank fitted on this frame (a pile still spreading)
+                continue
             bins.setdefault(int(math.floor(t / width + 1e-6)), []).append(angle - c["final"])
     rests = [c["rest_s"] for c in curves]
     print(f"{len(curves)} heaps with frames every {width:.3g} s after the lift; the rest criterion ended "
           f"their rests {min(rests):.2f}-{max(rests):.2f} s after it (median {statistics.median(rests):.2f} s)")
+    margins = []
     for c in curves:
+        settled = _set_from(c["curve"], c["final"], a.within)
+        margin = c["rest_s"] - settled if settled is not None else None
+        if margin is not None:
+            margins.append(margin / c["rest_s"])
         print(f"  {c['run']}: final {c['final']:.2f} deg (stored {c['stored']:.2f}), rest {c['rest_s']:.2f} s, "
-              f"{len(c['curve'])} frames")
+              f"{len(c['curve'])} frames, {sum(x is None for _, x in c['curve'])} without an angle; within "
+              f"+-{a.within:g} deg of its final angle from "
+              + (f"{settled:.2f} s on: the last {margin:.2f} s ({100 * margin / c['rest_s']:.0f} %) of its rest"
+                 if settled is not None else "its last frame only"))
+    if margins:
+        print(f"  the share of the rest after each heap's angle was set (within +-{a.within:g} deg): "
+              f"{100 * min(margins):.0f}-{100 * max(margins):.0f} %, median {100 * statistics.median(margins):.0f} % "
+              f"(n = {len(margins)} heaps)")
     print("  t after lift (s)   n   angle - final (deg): mean  95 % CI          sd")
     rows = []
     for k in sorted(bins):
@@ -132,7 +158,7 @@ def main():
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(7, 4.2))
         for c in curves:
-            ts, angs = zip(*c["curve"], strict=True)
+            ts, angs = zip(*[(t, x) for t, x in c["curve"] if x is not None], strict=True)
             ax.plot(ts, np.array(angs) - c["final"], color="0.6", lw=0.8)
             ax.axvline(c["rest_s"], color="0.85", lw=0.6, zorder=0)
         ts = [r[0] + width / 2 for r in rows if r[1] >= 2]
@@ -140,6 +166,8 @@ def main():
         ax.fill_between(ts, [r[3] for r in rows if r[1] >= 2], [r[4] for r in rows if r[1] >= 2],
                         color="k", alpha=0.15, label="95 % CI")
         ax.axhspan(-a.within, a.within, color="tab:green", alpha=0.15, label=f"+-{a.within:g} deg")
+        spread = [x - c["final"] for c in curves for _, x in c["curve"] if x is not None]
+        ax.set_ylim(min(spread + [-a.within]) - 3, max(spread + [a.within]) + 3)  # the heaps, not the CIs of n = 2
         ax.set_xlabel("time after the lift (s); grey lines: where each rest ended")
         ax.set_ylabel("image angle - final angle (deg)")
         ax.set_title(f"How soon the angle is set ({len(curves)} heaps)")

@@ -478,6 +478,8 @@ def test_rest_time_benchmark_measures_the_angle_on_real_paraview_frames(liggghts
     assert len(finals) == 2 and all(a == b for a, b in finals)  # measured as the run measured its pile
     assert re.search(r"^\s+0\.00- 0\.02\s+2\s+[+-]\d", r.stdout, re.M), r.stdout
     assert "every 95 % CI lies within +-30 deg of the final angle" in r.stdout
+    assert len(re.findall(r"within \+-30 deg of its final angle from [\d.]+ s on: the last", r.stdout)) == 2
+    assert "of the rest after each heap's angle was set (within +-30 deg)" in r.stdout and "(n = 2 heaps)" in r.stdout
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     r = subprocess.run([sys.executable, str(script), str(tmp_path), "--within", "0"], capture_output=True, text=True)
     assert r.returncode == 2 and "--within 0: must be a positive number" in r.stderr
