@@ -80,8 +80,10 @@ write_dump all custom chain.dump id x y z
 
 def _run(liggghts: str, folder: Path, deck: str) -> subprocess.CompletedProcess:
     (folder / "in.chain").write_text(deck)
+    # errors="replace": LIGGGHTS' error messages can carry stray non-UTF-8 bytes (seen: 0xa0 in
+    # its refusal of angle_style harmonic, 2026-12-21)
     return subprocess.run([liggghts, "-in", "in.chain", "-log", "none", "-echo", "none"], cwd=folder,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, errors="replace", timeout=60)
 
 
 def _pitch_after(liggghts: str, exclude: bool) -> float:

@@ -233,3 +233,18 @@ def test_sigterm_kills_the_liggghts_children(fake_liggghts, tmp_path):
     alive = os.path.exists(f"/proc/{child}") and "zombie" not in open(f"/proc/{child}/status").read().lower()
     assert not alive, "the LIGGGHTS child outlived a SIGTERM'd strawcal"
     assert not (tmp_path / "run" / "result.json").exists()
+
+
+def test_flexible_stems_reads_liggghts_output_with_stray_bytes(fake_liggghts, tmp_path):
+    # the real binary once printed a 0xa0 byte in an error message, which crashed the script
+    import importlib.util
+    from pathlib import Path
+
+    script = fake_liggghts("printf 'ERROR: Invalid angle style \\240\\n'; exit 1")
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "flexible_stems.py"
+    spec = importlib.util.spec_from_file_location("flexible_stems", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    (tmp_path / "w").mkdir()
+    out = mod._run(str(script), tmp_path / "w", "angle_style harmonic\n")
+    assert out.returncode == 1 and "ERROR: Invalid angle style \ufffd" in out.stdout
