@@ -1,7 +1,7 @@
 """How soon after the lift a pile's image angle is set: the question behind the rest criterion.
 
-A standard run spends about a third of its wall time resting after the lift (29-45 % of 21
-healthy runs' LIGGGHTS time at the friction-1.0 corner, G = 0.10), until the rms velocity
+A standard run spends about a third of its wall time resting after the lift (the script prints
+the share for the runs it reads, from their logs' time stamps), until the rms velocity
 falls below ``rest_vrms_m_s`` after at least ``rest_min_s``. If the angle stops moving long
 before that, a shorter rest would make every standard run cheaper. This script measures it
 on runs stored with ParaView frames through lift and rest (``--set
@@ -29,6 +29,7 @@ from scipy import stats
 from strawcal.config import DEFAULT_FLANK_BAND
 from strawcal.dump import Snapshot, read_dump
 from strawcal.render import measure_views
+from strawcal.runner import LOG_NAME, phase_wall_times
 from strawcal.verdict import partly_standing
 
 
@@ -71,8 +72,11 @@ def run_curve(run_dir: Path) -> dict | None:
         angle = measure_views(read_vtp(path), None, n_views=n_views, band=band)["angle_deg"]
         curve.append(((step - lifted) * dt, angle))
     spacing = statistics.median(b[0] - a[0] for a, b in zip(frames, frames[1:], strict=False)) if len(frames) > 1 else 1
+    walls = phase_wall_times((run_dir / LOG_NAME).read_text(errors="replace"))
+    share = ((walls["rest"] - walls["lifted"]) / walls["end"]
+             if {"rest", "lifted", "end"} <= walls.keys() and walls["end"] > 0 else None)
     return {"run": str(run_dir), "final": final, "stored": r.get("angle_deg"), "curve": curve,
-            "rest_s": (rested - lifted) * dt, "interval_s": spacing * dt}
+            "rest_s": (rested - lifted) * dt, "interval_s": spacing * dt, "rest_wall_share": share}
 
 
 def _set_from(curve: list[tuple[float, float | None]], final: float, within: float) -> float | None:
@@ -127,6 +131,10 @@ def main():
         print(f"  the share of the rest after each heap's angle was set (within +-{a.within:g} deg): "
               f"{100 * min(margins):.0f}-{100 * max(margins):.0f} %, median {100 * statistics.median(margins):.0f} % "
               f"(n = {len(margins)} heaps)")
+    shares = [c["rest_wall_share"] for c in curves if c["rest_wall_share"] is not None]
+    if shares:
+        print(f"  the rest took {100 * min(shares):.0f}-{100 * max(shares):.0f} % of these runs' LIGGGHTS time "
+              f"(by their logs' time stamps, n = {len(shares)})")
     print("  t after lift (s)   n   angle - final (deg): mean  95 % CI          sd")
     rows = []
     for k in sorted(bins):

@@ -480,6 +480,9 @@ def test_rest_time_benchmark_measures_the_angle_on_real_paraview_frames(liggghts
     assert "every 95 % CI lies within +-30 deg of the final angle" in r.stdout
     assert len(re.findall(r"within \+-30 deg of its final angle from [\d.]+ s on: the last", r.stdout)) == 2
     assert "of the rest after each heap's angle was set (within +-30 deg)" in r.stdout and "(n = 2 heaps)" in r.stdout
+    share = re.search(r"the rest took (\d+)-(\d+) % of these runs' LIGGGHTS time \(by their logs' time stamps, n = 2\)",
+                      r.stdout)
+    assert share and 0 <= int(share.group(1)) <= int(share.group(2)) <= 100, r.stdout
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     r = subprocess.run([sys.executable, str(script), str(tmp_path), "--within", "0"], capture_output=True, text=True)
     assert r.returncode == 2 and "--within 0: must be a positive number" in r.stderr

@@ -366,6 +366,28 @@ class _LogWatch:
             self.progress = None
 
 
+_STAMP = re.compile(r"(?:finish time|Setting up run at) (\w{3} \w{3} +\d+ [\d:]{8} \d{4})")
+
+
+def phase_wall_times(log_text: str) -> dict[str, float]:
+    """Seconds from the log's first time stamp to each deck phase line (the last stamp before
+    it: LIGGGHTS stamps the start and the end of every ``run``), and ``"end"`` to its last
+    stamp. Whole seconds, as LIGGGHTS prints them."""
+    from datetime import datetime
+
+    first = last = None
+    out: dict[str, float] = {}
+    for line in log_text.splitlines():
+        if m := _STAMP.search(line):
+            last = datetime.strptime(" ".join(m.group(1).split()), "%a %b %d %H:%M:%S %Y")
+            first = first or last
+        elif (m := _PHASE.match(line)) and last is not None:
+            out.setdefault(m.group(1), (last - first).total_seconds())
+    if last is not None:
+        out["end"] = (last - first).total_seconds()
+    return out
+
+
 def log_position(log_path: str | Path) -> tuple[str | None, int | None]:
     """The last deck phase a (running) run's log shows, and the last step it printed."""
     watch = _LogWatch(Path(log_path))
