@@ -9,8 +9,9 @@ fidelity.NAME.vtk='"series"'``, an output option outside the run id): for every 
 the lift it renders the run's views and measures the image angle as the run measured its
 ``final.dump``, and prints, per time after the lift (frames binned by the frame interval),
 the heaps' mean difference from their final angle with its 95 % CI (paired, n heaps), how far
-the rest went, and the earliest time from which every later bin's 95 % CI lies within
-``--within`` degrees of the final angle. Partly standing lumps are left out as everywhere.
+the rest went, each heap's time from which its angle stays within ``--within`` degrees of its
+final angle (and the share of its rest after that), and the earliest time from which every
+later bin's 95 % CI lies within ``--within`` degrees of the final angle. Partly standing lumps are left out as everywhere.
 Usage (the vtk package reads the frames: pip install vtk):
 
     python benchmarks/rest_time.py FOLDER [FOLDER ...] [--within 1] [--plot rest_time.png]
