@@ -14,19 +14,10 @@ and how long, by the log's own time stamps, the run went on after that point. Us
 """
 
 import argparse
-import re
 import sys
-from datetime import datetime
 from pathlib import Path
 
-from strawcal.runner import LOST_SHARE_UNSTABLE, SphereLedger, blew_up, lost_spheres
-
-_STAMP = re.compile(r"(?:finish time|Setting up run at) (\w{3} \w{3} +\d+ [\d:]{8} \d{4})")
-
-
-def _stamp(line: str) -> datetime | None:
-    m = _STAMP.search(line)
-    return datetime.strptime(" ".join(m.group(1).split()), "%a %b %d %H:%M:%S %Y") if m else None
+from strawcal.runner import LOST_SHARE_UNSTABLE, SphereLedger, blew_up, log_stamp, lost_spheres
 
 
 def watch_stop(text: str) -> tuple[int, float] | None:
@@ -35,7 +26,7 @@ def watch_stop(text: str) -> tuple[int, float] | None:
     ledger, stop, last = SphereLedger(), None, None
     for line in text.splitlines():
         ledger.feed(line)
-        if (t := _stamp(line)) is not None:
+        if (t := log_stamp(line)) is not None:
             last = t
             if stop is None and ledger.blown_up and line.startswith("Loop time"):
                 stop = (ledger.step, t)

@@ -369,17 +369,24 @@ class _LogWatch:
 _STAMP = re.compile(r"(?:finish time|Setting up run at) (\w{3} \w{3} +\d+ [\d:]{8} \d{4})")
 
 
+def log_stamp(line: str):
+    """The time stamp LIGGGHTS prints at the start and the end of every ``run`` (a datetime),
+    or None for another line."""
+    from datetime import datetime
+
+    m = _STAMP.search(line)
+    return datetime.strptime(" ".join(m.group(1).split()), "%a %b %d %H:%M:%S %Y") if m else None
+
+
 def phase_wall_times(log_text: str) -> dict[str, float]:
     """Seconds from the log's first time stamp to each deck phase line (the last stamp before
     it: LIGGGHTS stamps the start and the end of every ``run``), and ``"end"`` to its last
     stamp. Whole seconds, as LIGGGHTS prints them."""
-    from datetime import datetime
-
     first = last = None
     out: dict[str, float] = {}
     for line in log_text.splitlines():
-        if m := _STAMP.search(line):
-            last = datetime.strptime(" ".join(m.group(1).split()), "%a %b %d %H:%M:%S %Y")
+        if (t := log_stamp(line)) is not None:
+            last = t
             first = first or last
         elif (m := _PHASE.match(line)) and last is not None:
             out.setdefault(m.group(1), (last - first).total_seconds())
