@@ -17,8 +17,10 @@ From the whole record it prints per probe the runs by status, the heaps' mean +-
 their 95 % CI, the difference from the target and the equivalence verdict
 (``strawcal.verdict.equivalence_verdict``: partly standing and standing columns counted,
 not in the mean), how many heaps a 95 % CI half-width of ``--half-width`` would take at that
-scatter (``strawcal.verdict.seeds_for_half_width``) and how long, how often a column gave no
-heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
+scatter (``strawcal.verdict.seeds_for_half_width``) and over the sd's own 95 % CI
+(``strawcal.verdict.sd_ci95``), how many runs and hours that is at the probe's heap yield (a
+column that stands or a run that blows up costs its time and gives no heap), how often a
+column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 
 ``--trend FACTOR PROBE PROBE ...`` fits a straight line (statsmodels OLS) to the heaps of
@@ -37,6 +39,7 @@ level, because a mean over heaps and lumps is not an angle a photo shows. Usage:
 import argparse
 import csv
 import json
+import math
 import statistics
 import tempfile
 from collections import Counter
@@ -51,7 +54,7 @@ from strawcal.geometric import wall_flanks
 from strawcal.render import measure_views
 from strawcal.runner import LOG_NAME, stored_instability
 from strawcal.store import FINISHED_OK, stored_results
-from strawcal.verdict import equivalence_verdict, partly_standing, seeds_for_half_width
+from strawcal.verdict import equivalence_verdict, partly_standing, sd_ci95, seeds_for_half_width
 
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "records" / "standard_probes.csv"
@@ -236,13 +239,25 @@ def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float
         angles = f"\n  heaps: {', '.join(f'{x:.2f}' for x in heaps) or 'none'} (n = {len(heaps)}: no interval)"
         return f"{head}\n  {what}{inputs}{angles}{wall}"
     v = _verdict(runs, target, tol)
-    need = seeds_for_half_width(v.sd_angle_deg, half_width)
-    cost = (f", about {need * statistics.median(walls) / 2 / 3600:.1f} h two at a time at the median "
-            f"{statistics.median(walls):.0f} s a run" if walls else "")
     return (f"{head}\n  {what}{inputs}\n  heaps {', '.join(f'{x:.2f}' for x in heaps)}\n  {v.sentence()}; "
-            f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target\n  a 95 % CI half-width of "
-            f"{half_width:g} deg at this sd (of {len(heaps)} heaps) takes about {need} heaps{cost}"
-            f"\n  {_rates(runs, v)}{wall}")
+            f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target\n  "
+            f"{_cost(v.sd_angle_deg, len(heaps), len(runs), walls, half_width)}\n  {_rates(runs, v)}{wall}")
+
+
+def _cost(sd: float, n_heaps: int, n_runs: int, walls: list[float], half_width: float) -> str:
+    """The heaps a 95 % CI half-width of ``half_width`` takes at this scatter, the range of
+    that figure over the sd's own 95 % CI, and the runs and hours at this probe's heap yield
+    (runs that stood, partly stood or blew up give no heap but cost their time)."""
+    need = seeds_for_half_width(sd, half_width)
+    low, high = (seeds_for_half_width(x, half_width) for x in sd_ci95(sd, n_heaps))
+    text = (f"a 95 % CI half-width of {half_width:g} deg at this sd (of {n_heaps} heaps) takes about {need} heaps "
+            f"({low}-{high} over the sd's 95 % CI {' to '.join(f'{x:.2f}' for x in sd_ci95(sd, n_heaps))} deg)")
+    runs = math.ceil(need * n_runs / n_heaps)
+    text += f"; at this probe's yield of {n_heaps} heaps in {n_runs} runs about {runs} runs"
+    if walls:
+        median = statistics.median(walls)
+        text += f", about {runs * median / 2 / 3600:.1f} h two at a time at the median {median:.0f} s a run"
+    return text
 
 
 def _rates(runs: list[dict], v) -> str:

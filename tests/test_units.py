@@ -230,6 +230,9 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     # two heaps, one partly standing and one standing column: rejected, the lump not in the mean
     assert "REJECTED: 38.00 +- 2.83 deg over 2 seeds, 95 % CI 12.59-63.41 deg" in r.stdout, r.stdout
     assert "a 95 % CI half-width of 2 deg at this sd (of 2 heaps) takes about 11 heaps" in r.stdout  # t_10 2.23 * 2.83 / 11**0.5 < 2
+    # the sd of 2 heaps is known to a factor of 50 (chi-square 95 % CI), and half the columns gave no heap
+    assert "over the sd's 95 % CI 1.26 to 90.26 deg); at this probe's yield of 2 heaps in 4 runs about 22 runs" \
+        in r.stdout, r.stdout
     assert "no heap (stood or partly stood): 2 of 4 (7-93 %) of the finished columns; blown up: 0 of 4 (0-60 %)" \
         in r.stdout, r.stdout  # scipy's Clopper-Pearson intervals of 2 and 0 of 4
     rows = {(x["probe"], x["run"]): x for x in __import__("csv").DictReader(record.open())}

@@ -89,6 +89,20 @@ def ci95_half_width(sd_deg: float, n: int) -> float:
     return float(stats.t.ppf(0.975, n - 1) * sd_deg / math.sqrt(n))
 
 
+def sd_ci95(sd_deg: float, n: int) -> tuple[float, float]:
+    """The 95 % chi-square interval of a normal scatter's sd estimated as ``sd_deg`` from ``n``
+    values: how far a planning figure from a few seeds may be off (infinite below two values).
+
+    >>> [round(x, 2) for x in sd_ci95(6.84, 9)]
+    [4.62, 13.1]
+    """
+    if n < 2:
+        return 0.0, math.inf
+    df = n - 1
+    return (float(sd_deg * math.sqrt(df / stats.chi2.ppf(0.975, df))),
+            float(sd_deg * math.sqrt(df / stats.chi2.ppf(0.025, df))))
+
+
 def resolve_target(default: float, given: float | None) -> float:
     """``given`` (a --target) or the config's ``default``; an error unless it is an angle of
     repose in [1, 89] degrees, the rule of ``campaign.target_angle_deg``.
