@@ -85,7 +85,7 @@ def main() -> None:
     cfg = load_config(a.config)
     embedded = load_config()
     try:
-        rows = _read(a.record)
+        rows = read_record(a.record)
         fresh = [_row(f, embedded) for f in stored_results(a.folders)] if a.folders else []
     except InputError as exc:
         ap.error(str(exc))
@@ -97,14 +97,14 @@ def main() -> None:
         _write(a.record, rows)
         print(f"recorded {len(fresh)} runs of {len(a.folders)} folders in {a.record} ({len(rows)} rows in all)")
     target, tol = cfg.target(), cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
-    probes = _by_probe([r for r in rows if r["fidelity"] == a.fidelity])
+    probes = by_probe([r for r in rows if r["fidelity"] == a.fidelity])
     for probe, runs in probes.items():
         print(_summary(probe, runs, target, tol, a.half_width))
     if a.compare:
         missing = [p for p in a.compare if p not in probes]
         if missing:
             ap.error(f"--compare: no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
-        print(_compared(*(_heaps(probes[p]) for p in a.compare), *a.compare))
+        print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare))
     if a.trend_plot and not a.trend:
         ap.error("--trend-plot draws the line of --trend; give --trend FACTOR PROBE PROBE ... as well")
     if a.trend:
@@ -176,7 +176,9 @@ def _image_angle(r: dict, run_dir: Path) -> tuple[float | None, dict | None, str
     return image["angle_deg"], image, f"re-rendered from final.dump ({stored})"
 
 
-def _read(path: Path) -> list[dict]:
+def read_record(path: Path) -> list[dict]:
+    """The record's rows, angles as floats (None where a run has none) and the partly standing
+    flag as a bool; no rows where there is no record yet."""
     if not path.is_file():
         return []
     try:
@@ -210,20 +212,26 @@ def _seed_key(r: dict) -> tuple:
     return (int(r["seed"]) if str(r["seed"]).isdigit() else 1 << 40, r["run"])
 
 
-def _by_probe(rows: list[dict]) -> dict[str, list[dict]]:
+def by_probe(rows: list[dict]) -> dict[str, list[dict]]:
+    """The rows by probe, in the record's order."""
     probes: dict[str, list[dict]] = {}
     for r in rows:
         probes.setdefault(r["probe"], []).append(r)
     return probes
 
 
-def _heaps(runs: list[dict]) -> list[float]:
-    return [r["angle_deg"] for r in runs if r["status"] == "ok" and r["angle_deg"] is not None
-            and not r["partly_standing"]]
+def is_heap(run: dict) -> bool:
+    """A record row that is a heap: finished ok with an image angle, not partly standing."""
+    return run["status"] == "ok" and run["angle_deg"] is not None and not run["partly_standing"]
+
+
+def heaps_of(runs: list[dict]) -> list[float]:
+    """The heap angles of a probe's runs (``is_heap``)."""
+    return [r["angle_deg"] for r in runs if is_heap(r)]
 
 
 def _verdict(runs: list[dict], target, tol: float):
-    return equivalence_verdict(_heaps(runs), target, tol, n_standing=sum(r["status"] == "standing" for r in runs),
+    return equivalence_verdict(heaps_of(runs), target, tol, n_standing=sum(r["status"] == "standing" for r in runs),
                                partly_standing_deg=[r["angle_deg"] for r in runs if r["partly_standing"]])
 
 
@@ -234,7 +242,7 @@ def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float
     inputs = f"; {runs[-1]['inputs']}" if runs[-1]["inputs"] else ""
     walls = [float(r["wall_time_s"]) for r in runs if r["wall_time_s"]]
     wall = f"\n  wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
-    heaps = _heaps(runs)
+    heaps = heaps_of(runs)
     if len(heaps) < 2:
         angles = f"\n  heaps: {', '.join(f'{x:.2f}' for x in heaps) or 'none'} (n = {len(heaps)}: no interval)"
         return f"{head}\n  {what}{inputs}{angles}{wall}"
@@ -318,12 +326,12 @@ def _trend(factor: str, names: list[str], probes: dict[str, list[dict]], embedde
                          f"give probes that differ in {name} only")
     if len(set(levels.values())) < 2:
         raise InputError(f"the probes share one value of {name} ({levels[first]:g}); a line needs two or more")
-    x = [levels[n] for n in names for _ in _heaps(probes[n])]
-    y = [h for n in names for h in _heaps(probes[n])]
+    x = [levels[n] for n in names for _ in heaps_of(probes[n])]
+    y = [h for n in names for h in heaps_of(probes[n])]
     if len(y) < 3:
         raise InputError(f"{len(y)} heaps in all; a line with an interval needs three or more")
     return {"name": name, "code": code, "unit": embedded.space.factor(name).unit, "probes": names,
-            "heaps": {n: _heaps(probes[n]) for n in names}, "levels": levels, "x": x, "y": y,
+            "heaps": {n: heaps_of(probes[n]) for n in names}, "levels": levels, "x": x, "y": y,
             "lumps": {n: [r["angle_deg"] for r in probes[n] if r["partly_standing"]] for n in names},
             "failed": {n: Counter(r["status"] for r in probes[n] if r["status"] != "ok") for n in names}}
 
@@ -415,7 +423,7 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
     ax.axvline(target, color="tab:green", lw=1)
     for y, name in enumerate(names):
         runs = probes[name]
-        heaps = _heaps(runs)
+        heaps = heaps_of(runs)
         ax.plot(heaps, [y] * len(heaps), "o", ms=4, color="0.55", alpha=0.7, zorder=2)
         lumps = [r["angle_deg"] for r in runs if r["partly_standing"]]
         ax.plot(lumps, [y] * len(lumps), "x", ms=6, color="tab:red", zorder=2)

@@ -265,20 +265,30 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     assert r.returncode == 2 and "its columns are not a probe record's" in r.stderr and "Traceback" not in r.stderr
 
 
+def _write_record(path, rows):
+    """A probe record (benchmarks/records/standard_probes.csv's columns) of ``rows``, the
+    columns they leave out empty."""
+    import csv
+
+    columns = ("probe", "run", "seed", "fidelity", "status", "angle_deg", "angle_source", "partly_standing",
+               "steep_flanks", "n_flanks", "bulk_density_kg_m3", "particle_density_kg_m3", "wall_time_s",
+               "parameters", "inputs", "reason", "run_id", "liggghts_version")
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, columns, restval="")
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
 
 def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_line(tmp_path):
     """``probe_record.py --trend G``: heaps on 30 + 100 G +- 1 deg at three levels (the default
     0.06 one given by no parameter at all) put the target 42.3 deg at G = 0.123; a partly
     standing lump is counted, not fitted; probes that differ in more than G are refused."""
-    import csv
     import subprocess
     import sys
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
-    columns = ("probe", "run", "seed", "fidelity", "status", "angle_deg", "angle_source", "partly_standing",
-               "steep_flanks", "n_flanks", "bulk_density_kg_m3", "particle_density_kg_m3", "wall_time_s",
-               "parameters", "inputs", "reason", "run_id", "liggghts_version")
     rows = []
     for probe, g, params in (("p006", 0.06, ""), ("p012", 0.12, "jkr_surface_energy=0.12"),
                              ("p018", 0.18, "jkr_surface_energy=0.18"), ("other", 0.12, "jkr_surface_energy=0.12 "
@@ -289,11 +299,7 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
                          "parameters": params, "wall_time_s": 1000})
     rows.append({"probe": "p018", "run": "seed3", "seed": 3, "fidelity": "standard", "status": "ok",
                  "angle_deg": 61.0, "partly_standing": True, "parameters": "jkr_surface_energy=0.18"})
-    record = tmp_path / "rec.csv"
-    with record.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, columns, restval="")
-        w.writeheader()
-        w.writerows(rows)
+    record = _write_record(tmp_path / "rec.csv", rows)
     plot = tmp_path / "trend.png"
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012", "p018",
                         "--trend-plot", str(plot)], capture_output=True, text=True, timeout=300)
@@ -313,6 +319,49 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012",
                         "--trend-plot", str(tmp_path / "trend.txt")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "must end in .png" in r.stderr and not (tmp_path / "trend.txt").exists()
+
+
+def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
+    """benchmarks/fill_covariates.py: heaps whose angle follows the fill height (40 + 500 (h -
+    0.17) deg, +-0.3 deg) and not the sphere count give r near +1 for the fill height and near 0
+    for the spheres, within probes whose means differ by 10 deg; a partly standing lump and a
+    heap without its folder are left out; too few heaps are refused with a message."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rng = np.random.default_rng(5)
+    rows, runs = [], tmp_path / "runs"
+    for probe, shift in (("pa", 0.0), ("pb", 10.0)):
+        for seed in range(1, 9):
+            fill = 0.17 + rng.uniform(-0.005, 0.005)
+            angle = 40.0 + shift + 500.0 * (fill - 0.17) + rng.normal(0.0, 0.3)
+            rows.append({"probe": probe, "run": f"seed{seed}", "seed": seed, "fidelity": "standard", "status": "ok",
+                         "angle_deg": angle, "partly_standing": seed == 8})
+            if seed == 7 and probe == "pb":
+                continue  # its folder is gone
+            (runs / probe / f"seed{seed}").mkdir(parents=True)
+            (runs / probe / f"seed{seed}" / "result.json").write_text(json.dumps({
+                "n_particles": int(rng.integers(18000, 19000)), "phases": {"settled": {"top": 0.2 + rng.normal(0, 0.01)}},
+                "bulk": {"straw_mass_kg": 0.045 + rng.normal(0, 0.001), "fill_height_m": fill,
+                         "bulk_density_kg_m3": 41.0 + rng.normal(0, 1.0)}}))
+    record = _write_record(tmp_path / "rec.csv", rows)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "fill_covariates.py"
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--runs", str(runs)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "13 heaps of 2 probes with >= 3 heaps (1 recorded heaps without their run folder left out)" in r.stdout
+    lines = {line.split("  r = ")[0].strip(): line for line in r.stdout.splitlines() if "  r = " in line}
+    fill = float(lines["fill height (m)"].split("r = ")[1].split()[0])
+    spheres = float(lines["spheres after the strike-off"].split("r = ")[1].split()[0])
+    assert fill > 0.95 and abs(spheres) < 0.7, r.stdout
+    adjusted = float(r.stdout.split("(adjusted ")[1].split(")")[0])
+    assert adjusted > 0.9, r.stdout
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--runs", str(runs), "--min-heaps", "9"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "0 heaps in 0 probes leave 0 degrees of freedom: too few" in r.stderr \
+        and "Traceback" not in r.stderr, r.stderr
 
 class _Html(HTMLParser):
     def __init__(self):
