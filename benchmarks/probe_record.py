@@ -122,20 +122,28 @@ def main() -> None:
 
 
 def _unwritable(out: Path) -> str | None:
-    """Why a plot cannot be written at ``out`` (checked before any work), else None."""
+    """Why a plot cannot be written at ``out`` (checked before any work, without making a
+    folder that a later error would leave behind), else None."""
     if out.suffix.lower() != ".png":
         return "the plot is a PNG, so the name must end in .png"
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        return f"its folder cannot be made ({exc.strerror})"
     if out.is_dir():
         return "it is a folder"
+    there = out.parent.absolute()
+    while not there.exists():  # the nearest folder that is there: the plot's folders go in it
+        there = there.parent
+    if not there.is_dir():
+        return f"{there} is a file, not a folder"
     try:
-        tempfile.TemporaryFile(dir=out.parent).close()
+        tempfile.TemporaryFile(dir=there).close()
     except OSError as exc:
-        return f"its folder is not writable ({exc.strerror})"
+        return f"{there} is not writable ({exc.strerror})"
     return None
+
+
+def _save(fig, out: Path, **kw) -> None:
+    """Write a figure, making its folder (``_unwritable`` checked that it can be made)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110, **kw)
 
 
 def _row(result: Path, embedded) -> dict:
@@ -404,7 +412,7 @@ def _trend_plot(trend: dict, target: float, tol: float, fidelity: str, out: Path
     ax.legend(fontsize=7, frameon=False)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    _save(fig, out)
     plt.close(fig)
 
 
@@ -448,7 +456,7 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
     ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0, 1.06), ncol=3, frameon=False)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110, bbox_inches="tight")
+    _save(fig, out, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -319,6 +319,13 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012",
                         "--trend-plot", str(tmp_path / "trend.txt")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "must end in .png" in r.stderr and not (tmp_path / "trend.txt").exists()
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "p006", "gone",
+                        "--plot", str(tmp_path / "new" / "forest.png")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "no probe 'gone' in the record" in r.stderr, r.stderr
+    assert not (tmp_path / "new").exists()  # the bad input leaves no folder behind
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--plot", str(record / "forest.png")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "rec.csv is a file, not a folder" in r.stderr, r.stderr
 
 
 def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
