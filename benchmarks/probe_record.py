@@ -265,9 +265,10 @@ def _cost(sd: float, n_heaps: int, n_runs: int, walls: list[float], half_width: 
     that figure over the sd's own 95 % CI, and the runs and hours at this probe's heap yield
     (runs that stood, partly stood or blew up give no heap but cost their time)."""
     need = seeds_for_half_width(sd, half_width)
-    low, high = (seeds_for_half_width(x, half_width) for x in sd_ci95(sd, n_heaps))
+    sd_ci = sd_ci95(sd, n_heaps)
+    low, high = (seeds_for_half_width(x, half_width) for x in sd_ci)
     text = (f"a 95 % CI half-width of {half_width:g} deg at this sd (of {n_heaps} heaps) takes about {need} heaps "
-            f"({low}-{high} over the sd's 95 % CI {' to '.join(f'{x:.2f}' for x in sd_ci95(sd, n_heaps))} deg)")
+            f"({low}-{high} over the sd's 95 % CI {sd_ci[0]:.2f} to {sd_ci[1]:.2f} deg)")
     runs = math.ceil(need * n_runs / n_heaps)
     text += f"; at this probe's yield of {n_heaps} heaps in {n_runs} runs about {runs} runs"
     if walls:
@@ -411,7 +412,6 @@ def _trend_plot(trend: dict, target: float, tol: float, fidelity: str, out: Path
                  fontsize=10)
     ax.legend(fontsize=7, frameon=False)
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
     _save(fig, out)
     plt.close(fig)
 
@@ -455,7 +455,6 @@ def _plot(probes: dict[str, list[dict]], target: float, tol: float, target_ci, f
     ax.set_title(f"Probes at {fidelity} against the target", fontsize=10)
     ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0, 1.06), ncol=3, frameon=False)
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
     _save(fig, out, bbox_inches="tight")
     plt.close(fig)
 
