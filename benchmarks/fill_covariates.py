@@ -83,10 +83,11 @@ def report(table: pd.DataFrame, missing: int, min_heaps: int) -> str:
     t = table[counts >= min_heaps]
     n, k = len(t), t["probe"].nunique()
     head = (f"fill covariates of the heap angle within probes: {n} heaps of {k} probes with >= {min_heaps} heaps"
-            f" ({missing} recorded heaps without their run folder left out)")
-    if n - k < 4:
-        raise InputError(f"{n} heaps in {k} probes leave {n - k} degrees of freedom: too few to correlate; "
-                         "record more runs with probe_record.py or lower --min-heaps")
+            f" ({missing} recorded heaps without their run folder or its fill left out)")
+    if n - k < len(COVARIATES) + 2:  # the fit of all covariates at once keeps at least one degree of freedom
+        raise InputError(f"{n} heaps in {k} probes leave {n - k} degrees of freedom beyond the probes' means, "
+                         f"fewer than the {len(COVARIATES) + 2} the {len(COVARIATES)} covariates need: record more "
+                         "runs with probe_record.py or lower --min-heaps")
     centred = t[["angle", *COVARIATES]] - t.groupby("probe")[["angle", *COVARIATES]].transform("mean")
     lines = [head, f"  the angle's within-probe sd: {math.sqrt((centred['angle'] ** 2).sum() / (n - k)):.2f} deg"]
     for key, (label, _) in COVARIATES.items():
@@ -94,7 +95,7 @@ def report(table: pd.DataFrame, missing: int, min_heaps: int) -> str:
         if float((x ** 2).sum()) == 0.0:
             lines.append(f"  {label:32s} the same in every heap of a probe: no correlation")
             continue
-        r = float(np.corrcoef(x, centred["angle"])[0, 1])
+        r = float(np.clip(np.corrcoef(x, centred["angle"])[0, 1], -0.999999, 0.999999))  # atanh is finite
         # a partial correlation given the k probe means: Fisher's z with n - (k - 1) - 3 degrees
         se = 1.0 / math.sqrt(max(n - k - 2, 1))
         low, high = (math.tanh(math.atanh(r) + s * stats.norm.ppf(0.975) * se) for s in (-1, 1))

@@ -358,7 +358,8 @@ def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--runs", str(runs)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "13 heaps of 2 probes with >= 3 heaps (1 recorded heaps without their run folder left out)" in r.stdout
+    assert "13 heaps of 2 probes with >= 3 heaps (1 recorded heaps without their run folder or its fill left out)" \
+        in r.stdout
     lines = {line.split("  r = ")[0].strip(): line for line in r.stdout.splitlines() if "  r = " in line}
     fill = float(lines["fill height (m)"].split("r = ")[1].split()[0])
     spheres = float(lines["spheres after the strike-off"].split("r = ")[1].split()[0])
@@ -367,7 +368,8 @@ def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
     assert adjusted > 0.9, r.stdout
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--runs", str(runs), "--min-heaps", "9"],
                        capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2 and "0 heaps in 0 probes leave 0 degrees of freedom: too few" in r.stderr \
+    assert r.returncode == 2 and "0 heaps in 0 probes leave 0 degrees of freedom beyond the probes' means, " \
+        "fewer than the 7 the 5 covariates need" in r.stderr \
         and "Traceback" not in r.stderr, r.stderr
 
 class _Html(HTMLParser):
