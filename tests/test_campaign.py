@@ -202,6 +202,12 @@ def test_bo_fits_heaps_only_and_a_lump_in_its_verification_caps_the_verdict(conf
     lumpy = [a for a in s.attempts if a["n_partly_standing"]]
     assert lumpy and all(a["verdict"] != "verified" for a in lumpy)
     assert all(abs(a["mean_angle_deg"] - 54.25) > 5 for a in lumpy)  # the heaps' mean
+    from strawcal.report import write_report
+    v = s.verification
+    rep = write_report(config, tmp_path / "c").read_text()
+    heaps = f"over {v['n_ok']} heaps" + (f" of {v['n']} runs" if v["n_ok"] != v["n"] else "")
+    assert f"The verification set gave {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg {heaps} " in rep
+    assert "Verified " not in rep  # a set with lumps is never verified, and the report does not say so
 
 
 def test_bo_sizes_verification_to_the_noise_and_says_what_it_resolves(config, tmp_path):

@@ -161,12 +161,16 @@ def test_a_bo_calibration_is_stored_with_its_runs_and_intervals(tmp_path, monkey
     r = CliRunner().invoke(main, ["calibrate", "--backend", "python:strawcal.standin:paper_response",
                                   "--name", str(camp), "--budget", "20", "--quiet"])
     bo = json.loads((camp / "bo" / "summary.json").read_text())
-    assert bo["verification"]["verdict"] == "consistent", r.output  # the stand-in's, seed 2025
+    # the stand-in at 0.25 deg of noise ends verified or consistent; which one turns on the last
+    # bits of the GP fit, which differ from machine to machine (CPU, BLAS, library versions), so either
+    # is a calibration to store
+    verdict = bo["verification"]["verdict"]
+    assert verdict in ("verified", "consistent"), r.output
     r = CliRunner().invoke(main, ["materials", "add", "--from-campaign", str(camp), "--db", db])
     assert r.exit_code == 0, r.output
     (s,) = MaterialDB(db).show("wheat_straw")["parameter_sets"]
     prov = s["provenance"]
-    assert prov["stage"] == "bo" and prov["verdict"] == "consistent" and prov["model"] == "GP"
+    assert prov["stage"] == "bo" and prov["verdict"] == verdict and prov["model"] == "GP"
     assert prov["n_seeds"] == bo["verification"]["n_ok"] and prov["ci95_deg"] == bo["verification"]["ci95_deg"]
     assert prov["parameter_intervals"] == bo["parameter_intervals"] and prov["fidelity"] == "quick"
     # the full parameter set of a verification run: the calibrated factors and the rest

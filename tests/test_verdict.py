@@ -33,6 +33,14 @@ def test_tost_verdicts_on_known_samples():
     assert seeds_for_equivalence(0.25, 2.0, fuzzy) < 10
 
 
+def test_one_heap_reads_as_one_heap_not_as_a_spread_of_zero():
+    one = equivalence_verdict([45.49], 42.3, 0.42).sentence()
+    assert one.startswith("REJECTED: 45.49 deg from 1 seed, no interval from one seed; target 42.3 deg")
+    assert "+- 0.00" not in one
+    two = equivalence_verdict([41.0, 43.0], 42.3, 0.42).sentence()
+    assert two.startswith("CONSISTENT: 42.00 +- 1.41 deg over 2 seeds, 95 % CI 29.29-54.71 deg;")
+
+
 def test_verify_leads_with_the_verdict_and_exits_0_only_when_verified(tmp_path, monkeypatch, paper):
     monkeypatch.chdir(tmp_path)
     standin = "python:strawcal.standin:paper_response"

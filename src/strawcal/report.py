@@ -293,7 +293,9 @@ def _bo(sec: Section, s: BOSummary) -> None:
     if v:
         _params_table(sec, v["parameters"])
         ci = v.get("ci95_deg")
-        sec.p(f"Verified {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {v['n']} seeds "
+        n_ok = v.get("n_ok", v["n"])  # summaries before the partly-standing rule lack n_ok
+        heaps = f"{n_ok} heaps" + (f" of {v['n']} runs" if n_ok != v["n"] else "")
+        sec.p(f"The verification set gave {v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg over {heaps} "
               f"(GP predicted {v['predicted_angle_deg']:.2f})"
               + (f"; 95 % interval of the mean {ci[0]:.2f}-{ci[1]:.2f} deg, which "
                  + ("contains" if v["target_in_ci95"] else "does not contain")

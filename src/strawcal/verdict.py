@@ -185,15 +185,17 @@ class Verdict:
             stood = "; ".join(x for x in (f"{self.n_standing} columns stood" if self.n_standing else "",
                                           self._partly_text()) if x)
             return f"{self.verdict.upper()}: no verification run gave a heap" + (f" ({stood})" if stood else "")
-        ci = (f"95 % CI {self.ci95_deg[0]:.2f}-{self.ci95_deg[1]:.2f} deg" if self.ci95_deg
-              else "no interval from one seed")
+        if self.n_ok == 1:  # one heap has no spread to show: its sd is stored as 0, not measured
+            angle = f"{self.mean_angle_deg:.2f} deg from 1 seed, no interval from one seed"
+        else:
+            angle = (f"{self.mean_angle_deg:.2f} +- {self.sd_angle_deg:.2f} deg over {self.n_ok} seeds, "
+                     f"95 % CI {self.ci95_deg[0]:.2f}-{self.ci95_deg[1]:.2f} deg")
         tgt = (f"target {self.target_angle_deg:g} deg (95 % CI {self.target_ci95_deg[0]:.2f}-"
                f"{self.target_ci95_deg[1]:.2f})" if self.target_ci95_deg else f"target {self.target_angle_deg:g} deg")
         stood = (f"; {self.n_standing} of {self.n_finished} columns stood (no heap, not in "
                  "the mean)" if self.n_standing else "")
         partly = f"; {self._partly_text()}" if self.partly_standing_deg else ""
-        return (f"{self.verdict.upper()}: {self.mean_angle_deg:.2f} +- {self.sd_angle_deg:.2f} deg over "
-                f"{self.n_ok} seeds, {ci}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg{stood}{partly}")
+        return f"{self.verdict.upper()}: {angle}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg{stood}{partly}"
 
     def _partly_text(self) -> str:
         if not self.partly_standing_deg:
