@@ -215,6 +215,10 @@ CASES = [
     (["config", "--set", "fidelity.tiny.frame_interval_s=0"], 2, "it must be >= 0.001 s"),
     (["config", "--set", "fidelity.standard.rest_checkpoints_s=[8.9, 2]"], 2, "in ascending order"),
     (["config", "--set", "fidelity.standard.rest_checkpoints_s=2"], 2, "must be a list of at most 8 times"),
+    (["config", "--set", "fidelity.standard.rescue_timestep_rayleigh_fraction=0.15"], 2,
+     "rescue_timestep_rayleigh_fraction = 0.15 must be 0 (no rescue) or from 0.01 up to below "
+     "timestep_rayleigh_fraction = 0.15"),
+    (["config", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.001"], 2, "Lower it, or set 0"),
     (["status", "--watch", "5", "--json"], 2, "--watch and --json do not mix"),
     (["status", "--watch", "0"], 2, "Invalid value for '--watch'"),
     (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),

@@ -68,6 +68,36 @@ def test_the_blow_up_watch_reads_the_real_log_while_liggghts_writes_it(liggghts,
     assert res["angle_deg"] is None and not (out / "final.dump").exists()
 
 
+def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_path, monkeypatch):
+    # the first real run is taken for a blow-up (as above) and stopped in its fill; the rescue
+    # runs the same deck again at the smaller timestep to a heap, the first attempt kept beside it
+    from strawcal import runner, simulate
+    real_run, real_blew_up, runs = simulate.run_liggghts, runner.blew_up, []
+
+    def run_counted(*args, **kwargs):
+        runs.append(args[0])
+        monkeypatch.setattr(runner, "blew_up", (lambda lost, peak: peak > 0) if len(runs) == 1 else real_blew_up)
+        return real_run(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.2)
+    monkeypatch.setattr(simulate, "run_liggghts", run_counted)
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
+                                  "--set", 'material.straw.density_mode="particle"',
+                                  "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.15"])
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
+    assert len(runs) == 2 and 5 < res["angle_deg"] < 85 and "once more at 0.15" in r.output
+    blown = res["rescue"]["blown_up"]
+    assert "strawcal stopped LIGGGHTS at step" in blown["reason"] and blown["timestep_rayleigh_fraction"] == 0.2
+    assert res["timestep_s"] == pytest.approx(blown["timestep_s"] * 0.75, rel=1e-6)
+    # each attempt ran a deck of its own, at its own step
+    first, second = (next(float(line.split()[1]) for line in (d / "in.repose").read_text().splitlines()
+                          if line.startswith("timestep ")) for d in (out / "blown_up", out))
+    assert second == pytest.approx(0.75 * first, rel=1e-4) and (out / "final.dump").is_file()
+    assert not (out / "blown_up" / "final.dump").exists() and (out / "blown_up" / "attempt.json").is_file()
+
+
 def test_curved_straws_run_on_real_liggghts(liggghts, tmp_path):
     """A bent straw is a template LIGGGHTS accepts: its file holds the arc, and the run ends
     with a measured pile and records the curvature it ran with."""

@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 from click.testing import CliRunner
 from strawcal_cli.main import main
 
@@ -248,3 +249,54 @@ def test_flexible_stems_reads_liggghts_output_with_stray_bytes(fake_liggghts, tm
     (tmp_path / "w").mkdir()
     out = mod._run(str(script), tmp_path / "w", "angle_style harmonic\n")
     assert out.returncode == 1 and "ERROR: Invalid angle style \ufffd" in out.stdout
+
+
+def _blow_up_then(tmp_path, then: str) -> str:
+    """A fake that blows up on its first run (spheres thrown out, as at standard) and runs
+    ``then`` on every later one, saying at which timestep each ran."""
+    marker = tmp_path / "blew_up_once"
+    return (f'grep "^timestep" in.repose >> {tmp_path}/steps.txt; '
+            f'if [ -e {marker} ]; then {then}; fi; touch {marker}; '
+            + _thermo_log("table", "       1    21084   0.0001   0.53", "    9181      954   15.07   0.54",
+                          "Loop time of 1 on 1 procs for 9181 steps with 954 atoms",
+                          "STRAWCAL phase=settled step=9181 vrms=0.5 top=0.12", "STRAWCAL phase=done step=9181"))
+
+
+def test_a_blown_up_run_is_run_again_at_the_rescue_timestep_and_both_are_kept(fake_liggghts, tmp_path):
+    fake_liggghts(_blow_up_then(tmp_path, 'echo "ERROR: Lost atoms: original 500 current 3 (x.cpp:1)" '
+                                          '> log.liggghts; exit 1'))
+    r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.1")
+    res = json.loads((out / "result.json").read_text())
+    # the second attempt is the run: here it crashes, so the run is failed for its own reason
+    assert r.exit_code == 3 and res["status"] == "failed" and "Lost atoms" in res["reason"], res["reason"]
+    first, second = (float(line.split()[1]) for line in (tmp_path / "steps.txt").read_text().splitlines())
+    assert second == pytest.approx(first / 2, rel=1e-3) and res["timestep_s"] == pytest.approx(second, rel=1e-3)
+    kept = out / "blown_up"
+    blown = res["rescue"]["blown_up"]
+    assert res["rescue"]["timestep_rayleigh_fraction"] == 0.1 and blown["timestep_rayleigh_fraction"] == 0.2
+    assert "20130 of 21084 spheres left the domain" in blown["reason"] and str(kept / "log.liggghts") in blown["reason"]
+    assert blown["log_path"] == str(kept / "log.liggghts") and (kept / "log.liggghts").is_file()
+    assert (kept / "in.repose").is_file() and not (kept / "result.json").exists()  # no reader counts it as a run
+    attempt = json.loads((kept / "attempt.json").read_text())
+    assert attempt["status"] == "unstable" and attempt["run_dir"] == str(kept) and attempt["run_id"] == res["run_id"]
+    assert res["wall_time_s"] == pytest.approx(attempt["wall_time_s"] + (res["wall_time_s"] - blown["wall_time_s"]))
+    # the run as asked for: its inputs name both fractions, the first one its timestep
+    assert res["inputs"]["fidelity"]["timestep_rayleigh_fraction"] == 0.2
+    assert res["inputs"]["fidelity"]["rescue_timestep_rayleigh_fraction"] == 0.1
+
+
+def test_a_run_that_blows_up_at_both_timesteps_is_unstable_and_says_so(fake_liggghts, tmp_path):
+    fake_liggghts(_blow_up_then(tmp_path, "true"))
+    r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.05")
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable"
+    assert res["reason"].startswith("blew up at 0.2 and again at the rescue's 0.05 of the Rayleigh time: 20130 of")
+    assert len((tmp_path / "steps.txt").read_text().splitlines()) == 2  # one rescue, not more
+
+
+def test_without_a_rescue_a_blown_up_run_runs_once(fake_liggghts, tmp_path):
+    fake_liggghts(_blow_up_then(tmp_path, "true"))
+    r, out = _simulate(tmp_path, "--no-views")
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable" and res["rescue"] == {}
+    assert len((tmp_path / "steps.txt").read_text().splitlines()) == 1 and not (out / "blown_up").exists()

@@ -106,6 +106,15 @@ def test_a_curved_straw_keeps_its_length_pitch_and_mass_share(config):
         load_config(overrides={"particles.curvature_deg": 200.0})
 
 
+def test_no_rescue_hashes_as_before_the_option_and_a_rescue_hashes_its_own(config):
+    spec = RunSpec({}, 3, "standard")
+    # off, the option is not in what a run's id hashes, so no stored run's id changes
+    assert "rescue_timestep_rayleigh_fraction" not in config.fidelity("standard").physics()
+    rescued = load_config(overrides={"fidelity.standard.rescue_timestep_rayleigh_fraction": 0.1})
+    assert rescued.fidelity("standard").physics()["rescue_timestep_rayleigh_fraction"] == 0.1
+    assert run_id_for(rescued, spec, "v") != run_id_for(config, spec, "v")
+
+
 @pytest.mark.parametrize("final,filled,wall,standing", [
     (PileShape(0.10, 0.030), PileShape(0.11, 0.030), None, True),    # kept height and footprint
     (PileShape(0.10, 0.060), PileShape(0.11, 0.030), 80.0, True),    # spread but near-vertical walls

@@ -240,15 +240,25 @@ class Fidelity:
     # (benchmarks/noise_study.py). A checkpoint the criterion has already passed is taken
     # where it stopped. Empty (the default): the run ends at its criterion.
     rest_checkpoints_s: tuple[float, ...] = field(default=(), metadata=_times(60.0, 8))
+    # The rescue of a blown-up run: a run that blows up (spheres thrown out of the domain, a
+    # NaN; strawcal.runner) is run once more in its folder at this smaller fraction of the
+    # Rayleigh time, the blown-up attempt kept beside it in blown_up/ (strawcal.simulate). A
+    # blow-up is numerical, not physical: a heap that is left out for it leaves the mean short
+    # of the heaps that blow up more often. 0 (the default): no second attempt, the run stays
+    # unstable. At friction 1.0 on Table 5's corner 7 of 64 standard runs blew up at 0.15 and
+    # both reruns at 0.1 kept their spheres (README).
+    rescue_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
 
     # the fields that say what a run leaves to look at, not what it simulates
     OUTPUT_FIELDS = ("vtk", "movie", "frame_interval_s")
 
     def physics(self) -> dict[str, Any]:
-        """The fields that shape a run's result (what its id hashes). No rest checkpoints is
-        left out, as before the option existed, so that a run without them keeps its id."""
+        """The fields that shape a run's result (what its id hashes). No rest checkpoints and
+        no rescue are left out, as before the options existed, so that a run without them keeps
+        its id."""
         return {k: v for k, v in dataclasses.asdict(self).items()
-                if k not in self.OUTPUT_FIELDS and not (k == "rest_checkpoints_s" and not v)}
+                if k not in self.OUTPUT_FIELDS
+                and not (k in ("rest_checkpoints_s", "rescue_timestep_rayleigh_fraction") and not v)}
 
     @property
     def effective_cohesion_scale(self) -> float:
@@ -502,6 +512,12 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
         if fid.rest_min_s > fid.rest_max_s:
             raise ConfigError(f"fidelity.{name}: rest_min_s = {fid.rest_min_s} must be <= rest_max_s = "
                               f"{fid.rest_max_s}.")
+        rescue = fid.rescue_timestep_rayleigh_fraction
+        if rescue and not 0.01 <= rescue < fid.timestep_rayleigh_fraction:
+            raise ConfigError(f"fidelity.{name}: rescue_timestep_rayleigh_fraction = {rescue:g} must be 0 "
+                              f"(no rescue) or from 0.01 up to below timestep_rayleigh_fraction = "
+                              f"{fid.timestep_rayleigh_fraction:g}: the rescue reruns a blown-up run at a "
+                              "smaller timestep. Lower it, or set 0.")
         fidelities[name] = fid
 
     space, measured = _parse_space(data.get("parameters"))

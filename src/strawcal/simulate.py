@@ -8,6 +8,7 @@ a result with its status and reason, never an exception.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 import os
@@ -76,6 +77,9 @@ class RunResult:
     rest_checkpoints: list[dict[str, Any]] = field(default_factory=list)
     # what the config put into the run besides its parameters (strawcal.deck.run_inputs)
     inputs: dict[str, Any] = field(default_factory=dict)
+    # only for a run that blew up and was run again at the fidelity's rescue timestep: that
+    # fraction of the Rayleigh time and the blown-up attempt (reason, timestep, costs, where)
+    rescue: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return json_safe(asdict(self))
@@ -99,6 +103,7 @@ RUN_README = """# strawcal run {run_id}
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
 | `post/repose.pvd` | open in ParaView: the spheres (part 0) and the cylinder (part 1) as one time series; the `.vtp`/`.vtm` files it lists are LIGGGHTS' `dump custom/vtk` and `dump mesh/vtm` (fidelity option `vtk`) |
 | `collapse.webp`, `collapse.mp4` | the collapse movie, side view with the cylinder (fidelity option `movie`; its frames, dumped into `frames/`, are removed once it is made) |
+| `blown_up/` | only when the run blew up and was run again at the fidelity's `rescue_timestep_rayleigh_fraction`: the blown-up attempt's deck, log and record (`attempt.json`) |
 | `result.json` | status, reason, parameters, seed, fidelity, angles, costs, and the config values it ran with (`inputs`) |
 
 Parameters (natural units): {params}
@@ -198,15 +203,68 @@ def progress_lines(log, timestep_s: float, run_dir: Path, checkpoints: bool = Fa
     return show
 
 
+RESCUE_DIR = "blown_up"
+ATTEMPT_NAME = "attempt.json"
+
+
 def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: Path,
                 executable: str | None, render_views: bool = True,
                 packing_dir: Path | None = None, log=None) -> RunResult:
-    """Write the deck into an existing empty ``out`` and run it (the store calls this too);
-    ``log``, when given, hears of the run's progress (`progress_lines`).
+    """Write the deck into an existing empty ``out``, run it and write result.json (the store
+    calls this too); ``log``, when given, hears of the run's progress (`progress_lines`).
 
     A "lift" run starts from the restart file of its packing in ``packing_dir``, which is
-    linked (or copied) into ``out`` so that the run folder reruns by hand on its own.
+    linked (or copied) into ``out`` so that the run folder reruns by hand on its own. A run
+    that blows up is run once more at the fidelity's ``rescue_timestep_rayleigh_fraction``
+    where that is set (`_rescue`).
     """
+    args = (spec, run_id, version, out, executable, render_views, packing_dir, log)
+    result = _attempt(config, *args)
+    if result.status == "unstable" and config.fidelity(spec.fidelity).rescue_timestep_rayleigh_fraction:
+        result = _rescue(config, result, args)
+    atomic_write_json(out / RESULT_NAME, result.to_json())
+    return result
+
+
+def _rescue(config: Config, blown: RunResult, args: tuple) -> RunResult:
+    """Run a blown-up run (``args`` as `_attempt` takes them after the config) once more in
+    its folder at the fidelity's rescue fraction of the Rayleigh time. The blown-up attempt
+    moves into ``out/blown_up/`` with its record
+    (attempt.json, not result.json, so that no reader counts it as a run). The result is the
+    second attempt's, under the same run id and inputs (the run as asked for), its wall time
+    both attempts' and its ``rescue`` the first attempt's; killed in between, the folder has
+    no result.json and counts as unfinished."""
+    spec, out, log = args[0], args[3], args[-1]
+    fid = config.fidelity(spec.fidelity)
+    kept = out / RESCUE_DIR
+    kept.mkdir()
+    for path in list(out.iterdir()):
+        if path != kept:
+            path.rename(kept / path.name)
+    first = {"timestep_rayleigh_fraction": fid.timestep_rayleigh_fraction, "timestep_s": blown.timestep_s,
+             "reason": blown.reason.replace(str(out / LOG_NAME), str(kept / LOG_NAME)),
+             "wall_time_s": blown.wall_time_s, "simulated_time_s": blown.simulated_time_s,
+             "log_path": str(kept / LOG_NAME), "record": str(kept / ATTEMPT_NAME)}
+    atomic_write_json(kept / ATTEMPT_NAME, {**blown.to_json(), "reason": first["reason"],
+                                            "log_path": first["log_path"], "run_dir": str(kept)})
+    smaller = dataclasses.replace(fid, timestep_rayleigh_fraction=fid.rescue_timestep_rayleigh_fraction,
+                                  rescue_timestep_rayleigh_fraction=0.0)
+    if log is not None:
+        log(f"  the run blew up at {fid.timestep_rayleigh_fraction:g} of the Rayleigh time (kept in {kept});"
+            f" once more at {smaller.timestep_rayleigh_fraction:g}")
+    result = _attempt(dataclasses.replace(config, fidelities={**config.fidelities, spec.fidelity: smaller}), *args)
+    result.inputs = blown.inputs
+    result.wall_time_s = (result.wall_time_s or 0.0) + (blown.wall_time_s or 0.0)
+    result.rescue = {"timestep_rayleigh_fraction": smaller.timestep_rayleigh_fraction, "blown_up": first}
+    if result.status == "unstable":
+        result.reason = (f"blew up at {fid.timestep_rayleigh_fraction:g} and again at the rescue's "
+                         f"{smaller.timestep_rayleigh_fraction:g} of the Rayleigh time: {result.reason}")
+    return result
+
+
+def _attempt(config: Config, spec: RunSpec, run_id: str, version: str, out: Path,
+             executable: str | None, render_views: bool, packing_dir: Path | None, log) -> RunResult:
+    """One LIGGGHTS run of the deck in ``out`` and its measurement (`execute_run`)."""
     fid = config.fidelity(spec.fidelity)
     ctx = write_deck(out, config, spec, run_id)
     restart = Path(packing_dir) / RESTART_NAME if packing_dir is not None else None
@@ -230,7 +288,6 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     if spec.phase == "lift" and not (out / RESTART_NAME).is_file():
         result.reason = (f"its shared packing {spec.packing_id} has no restart file "
                          f"({RESTART_NAME} in {str(packing_dir)!r}); rerun with --retry-failed")
-        atomic_write_json(out / RESULT_NAME, result.to_json())
         return result
     if render_views:  # load OpenCV while LIGGGHTS runs, not after it
         threading.Thread(target=importlib.import_module, args=("strawcal.render",), daemon=True).start()
@@ -272,7 +329,6 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     if result.status in ("failed", "unstable", "timeout"):
         result.reason += f" (log: {result.log_path}; last lines: " + \
             " | ".join(tail(Path(result.log_path) if result.log_path else out / STDOUT_NAME, 3).splitlines()) + ")"
-    atomic_write_json(out / RESULT_NAME, result.to_json())
     return result
 
 
