@@ -7,7 +7,9 @@ keeps one CSV row per finished run (``benchmarks/records/standard_probes.csv``):
 folder's name), the seed, the status and reason, the image angle (re-rendered from the run's
 ``final.dump`` where older code stored the profile angle only), whether it partly stood
 (``strawcal.verdict.partly_standing``) and with how many flanks steeper than 70 degrees, the
-fill's and the particles' density, the wall time, the parameters off the embedded defaults
+fill's and the particles' density, the wall time (both attempts' for a run the fidelity
+option ``rescue_timestep_rayleigh_fraction`` ran again after a blow-up, whose reason then says
+so), the parameters off the embedded defaults
 and the inputs off the embedded config (``stored_runs.py``'s comparison), the run id and the
 LIGGGHTS version. Collecting a folder again replaces its rows run by run; rows of folders
 that are gone stay. A run recorded ok whose log shows a blow-up by today's rules
@@ -153,6 +155,9 @@ def _row(result: Path, embedded) -> dict:
     status, reason = r["status"], r.get("reason") or ""
     if status in FINISHED_OK and (why := stored_instability(result.parent / LOG_NAME)) is not None:
         status, reason = "unstable", f"recorded ok, blew up by today's rules: {why}"
+    if (rescue := r.get("rescue")) and status in FINISHED_OK:  # ok at the rescue's step: say after what
+        reason = (f"rescued at {rescue['timestep_rayleigh_fraction']:g} of the Rayleigh time after: "
+                  + rescue["blown_up"]["reason"])
     off_default = {k: v for k, v in r["parameters"].items()
                    if abs(v - embedded.space.factor(k).default) > 1e-9}
     angle, image, source = r.get("angle_deg"), r.get("image"), "stored image"

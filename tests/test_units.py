@@ -274,6 +274,31 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     assert r.returncode == 2 and "its columns are not a probe record's" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_probe_record_says_which_heap_a_rescue_gave(tmp_path):
+    import csv
+    import json
+    import subprocess
+    import sys
+
+    run = tmp_path / "probe_c" / "seed4"
+    run.mkdir(parents=True)
+    blown = "20130 of 21084 spheres left the domain (95 %); lower timestep_rayleigh_fraction"
+    run.joinpath("result.json").write_text(json.dumps(
+        {"fidelity": "standard", "parameters": {}, "seed": 4, "run_id": "id4", "status": "ok", "reason": "",
+         "angle_deg": 46.9, "angle_method": "image", "image": {"views": []}, "wall_time_s": 2315.0,
+         "inputs": {"fidelity": {"n_views": 4, "rescue_timestep_rayleigh_fraction": 0.1}},
+         "rescue": {"timestep_rayleigh_fraction": 0.1,
+                    "blown_up": {"reason": f"{blown} (log: {run}/blown_up/log.liggghts; last lines: x)"}}}))
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
+    record = tmp_path / "rec.csv"
+    r = subprocess.run([sys.executable, str(script), str(run.parent), "--record", str(record)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    (row,) = csv.DictReader(record.open())
+    assert row["status"] == "ok" and float(row["angle_deg"]) == 46.9
+    assert row["reason"] == f"rescued at 0.1 of the Rayleigh time after: {blown}"
+
+
 def _write_record(path, rows):
     """A probe record (benchmarks/records/standard_probes.csv's columns) of ``rows``, the
     columns they leave out empty."""
