@@ -218,23 +218,23 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     that blows up is run once more at the fidelity's ``rescue_timestep_rayleigh_fraction``
     where that is set (`_rescue`).
     """
-    args = (spec, run_id, version, out, executable, render_views, packing_dir, log)
-    result = _attempt(config, *args)
+    def attempt(cfg: Config) -> RunResult:
+        return _attempt(cfg, spec, run_id, version, out, executable, render_views, packing_dir, log)
+
+    result = attempt(config)
     if result.status == "unstable" and config.fidelity(spec.fidelity).rescue_timestep_rayleigh_fraction:
-        result = _rescue(config, result, args)
+        result = _rescue(config, result, spec, out, log, attempt)
     atomic_write_json(out / RESULT_NAME, result.to_json())
     return result
 
 
-def _rescue(config: Config, blown: RunResult, args: tuple) -> RunResult:
-    """Run a blown-up run (``args`` as `_attempt` takes them after the config) once more in
-    its folder at the fidelity's rescue fraction of the Rayleigh time. The blown-up attempt
-    moves into ``out/blown_up/`` with its record
-    (attempt.json, not result.json, so that no reader counts it as a run). The result is the
-    second attempt's, under the same run id and inputs (the run as asked for), its wall time
-    both attempts' and its ``rescue`` the first attempt's; killed in between, the folder has
-    no result.json and counts as unfinished."""
-    spec, out, log = args[0], args[3], args[-1]
+def _rescue(config: Config, blown: RunResult, spec: RunSpec, out: Path, log, attempt) -> RunResult:
+    """Run a blown-up run once more in ``out`` (``attempt``: the run under a given config) at
+    the fidelity's rescue fraction of the Rayleigh time. The blown-up attempt moves into
+    ``out/blown_up/`` with its record (attempt.json, not result.json, so that no reader counts
+    it as a run). The result is the second attempt's, under the same run id and inputs (the
+    run as asked for), its wall time both attempts' and its ``rescue`` the first attempt's;
+    killed in between, the folder has no result.json and counts as unfinished."""
     fid = config.fidelity(spec.fidelity)
     kept = out / RESCUE_DIR
     kept.mkdir()
@@ -252,7 +252,7 @@ def _rescue(config: Config, blown: RunResult, args: tuple) -> RunResult:
     if log is not None:
         log(f"  the run blew up at {fid.timestep_rayleigh_fraction:g} of the Rayleigh time (kept in {kept});"
             f" once more at {smaller.timestep_rayleigh_fraction:g}")
-    result = _attempt(dataclasses.replace(config, fidelities={**config.fidelities, spec.fidelity: smaller}), *args)
+    result = attempt(dataclasses.replace(config, fidelities={**config.fidelities, spec.fidelity: smaller}))
     result.inputs = blown.inputs
     result.wall_time_s = (result.wall_time_s or 0.0) + (blown.wall_time_s or 0.0)
     result.rescue = {"timestep_rayleigh_fraction": smaller.timestep_rayleigh_fraction, "blown_up": first}
