@@ -378,6 +378,10 @@ def _trend_text(trend: dict, target: float) -> str:
     lines.append(f"  line: {b0:.2f} {b1:+.2f} x deg (slope 95 % CI {c1l:+.2f} to {c1h:+.2f} deg per "
                  f"{trend['unit'] or 'unit'}; "
                  f"residual sd {np.sqrt(fit.scale):.2f} deg, R2 {fit.rsquared:.2f})")
+    at_levels = sorted(set(trend["levels"].values()))
+    _, m_at, lo_at, hi_at = _band(trend, at_levels)
+    lines.append("  the line and its 95 % band at the probes' levels: " + "; ".join(
+        f"{v:g}: {m:.2f} deg ({lo:.2f}-{hi:.2f})" for v, m, lo, hi in zip(at_levels, m_at, lo_at, hi_at, strict=True)))
     fit_at = grid[np.argmin(np.abs(mean - target))] if mean.min() <= target <= mean.max() else None
     inside = grid[(low <= target) & (target <= high)]
     if inside.size == 0:

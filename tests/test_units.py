@@ -343,6 +343,8 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
     assert "0.18: 48.00 deg over 2 heaps (p018; 1 partly standing left out)" in r.stdout
     assert "line: 30.00 +100.00 x deg" in r.stdout and "R2 0.96" in r.stdout, r.stdout
     assert "the line meets it at 0.123;" in r.stdout
+    assert "the line and its 95 % band at the probes' levels: 0.06: 36.00 deg (" in r.stdout
+    assert "; 0.12: 42.00 deg (" in r.stdout and "; 0.18: 48.00 deg (" in r.stdout
     band = r.stdout.split("holds it for G in ")[1].split()
     assert 0.06 < float(band[0]) < 0.123 < float(band[2]) < 0.18, band  # closed on both sides
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
