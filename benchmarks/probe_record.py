@@ -262,7 +262,7 @@ def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float
     v = _verdict(runs, target, tol)
     return (f"{head}\n  {what}{inputs}\n  heaps {', '.join(f'{x:.2f}' for x in heaps)}\n  {v.sentence()}; "
             f"{v.mean_angle_deg - target.angle_deg:+.2f} deg from the target\n  "
-            f"{_cost(v.sd_angle_deg, len(heaps), len(runs), walls, half_width)}\n  {_rates(runs, v)}{wall}")
+            f"{_cost(v.sd_angle_deg, len(heaps), len(runs), walls, half_width)}\n  {_rates(runs)}{wall}")
 
 
 def _cost(sd: float, n_heaps: int, n_runs: int, walls: list[float], half_width: float) -> str:
@@ -282,17 +282,18 @@ def _cost(sd: float, n_heaps: int, n_runs: int, walls: list[float], half_width: 
     return text
 
 
-def _rates(runs: list[dict], v) -> str:
-    """How often a column gave no heap and a run blew up, with Clopper-Pearson 95 % CIs."""
+def _rates(runs: list[dict]) -> str:
+    """How often a finished column gave no heap (it stood or partly stood) and a run blew up,
+    with Clopper-Pearson 95 % CIs."""
     from scipy import stats
 
     def share(k: int, n: int) -> str:
         ci = stats.binomtest(k, n).proportion_ci(0.95)
         return f"{k} of {n} ({100 * ci.low:.0f}-{100 * ci.high:.0f} %)"
-    no_heap = v.n_standing + v.n_partly_standing
+    no_heap = sum(r["status"] == "standing" or r["partly_standing"] for r in runs)
     blown = sum(r["status"] == "unstable" for r in runs)
-    return (f"no heap (stood or partly stood): {share(no_heap, v.n_finished)} of the finished columns; "
-            f"blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
+    return (f"no heap (stood or partly stood): {share(no_heap, no_heap + len(heaps_of(runs)))} of the finished "
+            f"columns; blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
 
 
 def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) -> str:
@@ -347,7 +348,8 @@ def _trend(factor: str, names: list[str], probes: dict[str, list[dict]], embedde
     return {"name": name, "code": code, "unit": embedded.space.factor(name).unit, "probes": names,
             "heaps": {n: heaps_of(probes[n]) for n in names}, "levels": levels, "x": x, "y": y,
             "lumps": {n: [r["angle_deg"] for r in probes[n] if r["partly_standing"]] for n in names},
-            "failed": {n: Counter(r["status"] for r in probes[n] if r["status"] != "ok") for n in names}}
+            "failed": {n: Counter(r["status"] for r in probes[n] if r["status"] != "ok") for n in names},
+            "runs": [r for n in names for r in probes[n]]}
 
 
 def _band(trend: dict, grid):
@@ -378,6 +380,7 @@ def _trend_text(trend: dict, target: float) -> str:
     lines.append(f"  line: {b0:.2f} {b1:+.2f} x deg (slope 95 % CI {c1l:+.2f} to {c1h:+.2f} deg per "
                  f"{trend['unit'] or 'unit'}; "
                  f"residual sd {np.sqrt(fit.scale):.2f} deg, R2 {fit.rsquared:.2f})")
+    lines.append(f"  pooled over the {len(trend['probes'])} probes' {len(trend['runs'])} runs: {_rates(trend['runs'])}")
     at_levels = sorted(set(trend["levels"].values()))
     _, m_at, lo_at, hi_at = _band(trend, at_levels)
     lines.append("  the line and its 95 % band at the probes' levels: " + "; ".join(

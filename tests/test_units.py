@@ -345,6 +345,8 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
     assert "the line meets it at 0.123;" in r.stdout
     assert "the line and its 95 % band at the probes' levels: 0.06: 36.00 deg (" in r.stdout
     assert "; 0.12: 42.00 deg (" in r.stdout and "; 0.18: 48.00 deg (" in r.stdout
+    assert ("pooled over the 3 probes' 7 runs: no heap (stood or partly stood): 1 of 7 (0-58 %) of the finished "
+            "columns; blown up: 0 of 7 (0-41 %) of the runs") in r.stdout, r.stdout
     band = r.stdout.split("holds it for G in ")[1].split()
     assert 0.06 < float(band[0]) < 0.123 < float(band[2]) < 0.18, band  # closed on both sides
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
