@@ -30,7 +30,8 @@ probes that differ in one factor only and prints the factor's values at which th
 95 % confidence band holds the target: the direct runs' answer to "which value calibrates",
 with its interval, and open where the band still holds the target at the probes' edge.
 Partly standing lumps are left out as everywhere here, and their count is printed per
-level, because a mean over heaps and lumps is not an angle a photo shows. Usage:
+level, because a mean over heaps and lumps is not an angle a photo shows; so are the
+pooled no-heap and blow-up counts of the probes it fits. Usage:
 
     python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
         [--fidelity standard] [--config F] [--half-width 2] [--compare PROBE REFERENCE]
