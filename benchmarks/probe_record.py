@@ -24,6 +24,11 @@ scatter (``strawcal.verdict.seeds_for_half_width``) and over the sd's own 95 % C
 column that stands or a run that blows up costs its time and gives no heap), how often a
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
+``--compare`` prints the Welch difference of two probes' heaps and, over the seeds that give
+a heap in both, the paired one. ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run
+that blew up replaced by its seed's run in RERUNS (probes of the same parameters, at a
+smaller step, say): the verdict PROBE would have had with the runner's rescue option on, so
+that the blow-ups' selection of seeds can be told from the heaps.
 
 ``--trend FACTOR PROBE PROBE ...`` fits a straight line (statsmodels OLS) to the heaps of
 probes that differ in one factor only and prints the factor's values at which the line's
@@ -35,7 +40,7 @@ pooled no-heap and blow-up counts of the probes it fits. Usage:
 
     python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
         [--fidelity standard] [--config F] [--half-width 2] [--compare PROBE REFERENCE]
-        [--trend FACTOR PROBE PROBE ...] [--plot benchmarks/records/standard_probes.png]
+        [--rescue-from PROBE RERUNS ...] [--trend FACTOR PROBE PROBE ...] [--plot benchmarks/records/standard_probes.png]
         [--trend-plot PNG]
 """
 
@@ -76,6 +81,9 @@ def main() -> None:
                     help="the 95 %% CI half-width (deg) whose cost in heaps is printed (default: 2, issue 14's goal)")
     ap.add_argument("--compare", nargs=2, metavar=("PROBE", "REFERENCE"), default=None,
                     help="print PROBE's heap mean minus REFERENCE's with its Welch 95 %% CI")
+    ap.add_argument("--rescue-from", nargs="+", metavar="PROBE", default=None,
+                    help="PROBE, then probes of the same parameters: PROBE's verdict with each run that blew up "
+                         "replaced by its seed's run in the first of the others that did not")
     ap.add_argument("--trend", nargs="+", metavar="FACTOR_OR_PROBE", default=None,
                     help="FACTOR (name or code) and two or more probes that differ in it only: the line of "
                          "the heaps against it and its values whose 95 %% band holds the target")
@@ -108,6 +116,12 @@ def main() -> None:
         if missing:
             ap.error(f"--compare: no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
         print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare))
+        print(_paired(*(probes[p] for p in a.compare), *a.compare))
+    if a.rescue_from:
+        try:
+            print(_rescued(a.rescue_from, probes, target, tol, a.half_width))
+        except InputError as exc:
+            ap.error(f"--rescue-from: {exc}")
     if a.trend_plot and not a.trend:
         ap.error("--trend-plot draws the line of --trend; give --trend FACTOR PROBE PROBE ... as well")
     if a.trend:
@@ -249,11 +263,14 @@ def _verdict(runs: list[dict], target, tol: float):
                                partly_standing_deg=[r["angle_deg"] for r in runs if r["partly_standing"]])
 
 
-def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float) -> str:
+def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float, inputs: str | None = None) -> str:
+    """A probe's runs by status, its heaps, verdict, cost to ``half_width`` and rates; its
+    parameters and ``inputs`` (default: its last run's, off the embedded config)."""
     status = ", ".join(f"{s} {sum(r['status'] == s for r in runs)}" for s in sorted({r["status"] for r in runs}))
     head = f"{probe}: {len(runs)} runs ({status})"
     what = runs[-1]["parameters"] or "the default parameters"
-    inputs = f"; {runs[-1]['inputs']}" if runs[-1]["inputs"] else ""
+    inputs = runs[-1]["inputs"] if inputs is None else inputs
+    inputs = f"; {inputs}" if inputs else ""
     walls = [float(r["wall_time_s"]) for r in runs if r["wall_time_s"]]
     wall = f"\n  wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
     heaps = heaps_of(runs)
@@ -306,6 +323,63 @@ def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) ->
     ci = stats.ttest_ind(heaps, ref, equal_var=False).confidence_interval(0.95)
     return (f"{name} against {ref_name}: {statistics.fmean(heaps) - statistics.fmean(ref):+.2f} deg "
             f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)")
+
+
+def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
+    """PROBE minus REFERENCE seed by seed, over the seeds that give a heap in both, with the
+    paired t 95 % CI (the seed's packing shared, so its share of the scatter cancels)."""
+    from scipy import stats
+
+    ref_heaps = {r["seed"]: r["angle_deg"] for r in ref if is_heap(r)}
+    pairs = [(r["seed"], r["angle_deg"], ref_heaps[r["seed"]]) for r in runs if is_heap(r) and r["seed"] in ref_heaps]
+    seeds = ", ".join(str(s) for s, _, _ in pairs)
+    if len(pairs) < 2:
+        return (f"{name} against {ref_name} seed by seed: {len(pairs)} seed{'' if len(pairs) == 1 else 's'} "
+                f"{'(' + seeds + ') ' if pairs else ''}a heap in both, no paired interval")
+    diffs = [x - y for _, x, y in pairs]
+    ci = stats.ttest_1samp(diffs, 0.0).confidence_interval(0.95)
+    return (f"{name} against {ref_name} seed by seed: {statistics.fmean(diffs):+.2f} +- {statistics.stdev(diffs):.2f} "
+            f"deg over the {len(pairs)} seeds a heap in both ({seeds}), paired 95 % CI {ci.low:+.2f} to "
+            f"{ci.high:+.2f} deg")
+
+
+def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float, half_width: float) -> str:
+    """The first probe's summary with each run that blew up replaced by the same seed's run in
+    the first of the other probes (same parameters; another step, say) that did not blow up,
+    at the cost of both attempts: what the fidelity option ``rescue_timestep_rayleigh_fraction``
+    would have given it."""
+    if len(names) < 2:
+        raise InputError("give the probe and at least one probe of its reruns")
+    if missing := [p for p in names if p not in probes]:
+        raise InputError(f"no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+    base, *others = names
+    params = probes[base][-1]["parameters"]
+    for p in others:
+        if (theirs := probes[p][-1]["parameters"]) != params:
+            raise InputError(f"{p} has other parameters than {base} ({theirs or 'the defaults'} against "
+                             f"{params or 'the defaults'}); a rerun of a seed must differ in its step or "
+                             f"inputs only")
+    merged, swapped, unmatched = [], [], []
+    for r in probes[base]:
+        if r["status"] == "unstable":
+            rerun = next((x for p in others for x in probes[p] if x["seed"] == r["seed"] and x["status"] != "unstable"),
+                         None)
+            if rerun is not None:  # its cost is both attempts', as a rescue's is
+                walls = [float(x["wall_time_s"]) for x in (r, rerun) if x["wall_time_s"]]
+                merged.append({**rerun, "wall_time_s": sum(walls) if walls else rerun["wall_time_s"]})
+                swapped.append(rerun)
+                continue
+            unmatched.append(str(r["seed"]))
+        merged.append(r)
+    inputs = " | ".join(f"{p}: {probes[p][-1]['inputs'] or 'the embedded inputs'}" for p in names)
+    text = _summary(f"{base} with its blow-ups rerun", merged, target, tol, half_width, inputs=inputs)
+    lines = text.split("\n")
+    by = {p: [str(x["seed"]) for x in swapped if x["probe"] == p] for p in others}
+    note = f"  reruns in place of blow-ups: {len(swapped)}" + "".join(
+        f"; seeds {', '.join(seeds)} from {p}" for p, seeds in by.items() if seeds)
+    if unmatched:
+        note += f"; blow-ups without a rerun: {len(unmatched)} (seeds {', '.join(unmatched)})"
+    return "\n".join([lines[0], note, *lines[1:]])
 
 
 def _values(runs: list[dict]) -> dict[str, float]:

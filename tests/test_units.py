@@ -366,6 +366,46 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
     assert r.returncode == 2 and "rec.csv is a file, not a folder" in r.stderr, r.stderr
 
 
+def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
+    """``--compare`` pairs the seeds that are heaps in both probes (paired t CI); ``--rescue-from``
+    judges a probe with its blow-ups replaced by the same seeds' reruns at both attempts' cost,
+    says which blow-ups had none, and refuses reruns of other parameters."""
+    import subprocess
+    import sys
+
+    def run(probe, seed, status, angle=None, params="jkr_surface_energy=0.12", wall=1000):
+        return {"probe": probe, "run": f"seed{seed}", "seed": seed, "fidelity": "standard", "status": status,
+                "angle_deg": angle if angle is not None else "", "partly_standing": False, "parameters": params,
+                "wall_time_s": wall}
+
+    rows = [run("base", 1, "ok", 40.0), run("base", 2, "ok", 42.0), run("base", 3, "unstable", wall=300),
+            run("base", 4, "unstable", wall=300), run("small", 1, "ok", 41.0), run("small", 2, "ok", 45.0),
+            run("small", 3, "ok", 50.0, wall=2000), run("small", 4, "unstable"),
+            run("other", 3, "ok", 50.0, params="jkr_surface_energy=0.2")]
+    record = _write_record(tmp_path / "rec.csv", rows)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
+
+    def probe_record(*args):
+        return subprocess.run([sys.executable, str(script), "--record", str(record), *args],
+                              capture_output=True, text=True, timeout=300)
+
+    r = probe_record("--compare", "small", "base", "--rescue-from", "base", "small")
+    assert r.returncode == 0, r.stderr
+    half = __import__("scipy").stats.t.ppf(0.975, 1) * 2 ** 0.5 / 2 ** 0.5  # diffs 1 and 3: sd 2**0.5, n 2
+    assert (f"small against base seed by seed: +2.00 +- 1.41 deg over the 2 seeds a heap in both (1, 2), paired "
+            f"95 % CI {2 - half:+.2f} to {2 + half:+.2f} deg") in r.stdout, r.stdout
+    assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
+    assert "reruns in place of blow-ups: 1; seeds 3 from small; blow-ups without a rerun: 1 (seeds 4)" in r.stdout
+    assert "heaps 40.00, 42.00, 50.00\n" in r.stdout and "wall per run 300-2300 s" in r.stdout, r.stdout
+    r = probe_record("--compare", "base", "other")
+    assert r.returncode == 0 and "0 seeds a heap in both, no paired interval" in r.stdout, r.stdout
+    r = probe_record("--rescue-from", "base", "other")
+    assert r.returncode == 2 and "other has other parameters than base (jkr_surface_energy=0.2 against " \
+        "jkr_surface_energy=0.12)" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = probe_record("--rescue-from", "base")
+    assert r.returncode == 2 and "give the probe and at least one probe of its reruns" in r.stderr, r.stderr
+
+
 def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
     """benchmarks/fill_covariates.py: heaps whose angle follows the fill height (40 + 500 (h -
     0.17) deg, +-0.3 deg) and not the sphere count give r near +1 for the fill height and near 0
