@@ -364,8 +364,9 @@ def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float
         if r["status"] == "unstable":
             rerun = next((x for p in others for x in probes[p] if x["seed"] == r["seed"] and x["status"] != "unstable"),
                          None)
-            if rerun is not None:  # its cost is both attempts', as a rescue's is
-                walls = [float(x["wall_time_s"]) for x in (r, rerun) if x["wall_time_s"]]
+            if rerun is not None:  # its cost is both attempts' (a rescued run's wall has both)
+                both = (rerun,) if rerun["reason"].startswith("rescued at") else (r, rerun)
+                walls = [float(x["wall_time_s"]) for x in both if x["wall_time_s"]]
                 merged.append({**rerun, "wall_time_s": sum(walls) if walls else rerun["wall_time_s"]})
                 swapped.append(rerun)
                 continue

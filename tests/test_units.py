@@ -373,15 +373,16 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     import subprocess
     import sys
 
-    def run(probe, seed, status, angle=None, params="jkr_surface_energy=0.12", wall=1000):
+    def run(probe, seed, status, angle=None, params="jkr_surface_energy=0.12", wall=1000, reason=""):
         return {"probe": probe, "run": f"seed{seed}", "seed": seed, "fidelity": "standard", "status": status,
                 "angle_deg": angle if angle is not None else "", "partly_standing": False, "parameters": params,
-                "wall_time_s": wall}
+                "wall_time_s": wall, "reason": reason}
 
     rows = [run("base", 1, "ok", 40.0), run("base", 2, "ok", 42.0), run("base", 3, "unstable", wall=300),
             run("base", 4, "unstable", wall=300), run("small", 1, "ok", 41.0), run("small", 2, "ok", 45.0),
             run("small", 3, "ok", 50.0, wall=2000), run("small", 4, "unstable"),
-            run("other", 3, "ok", 50.0, params="jkr_surface_energy=0.2")]
+            run("other", 3, "ok", 50.0, params="jkr_surface_energy=0.2"),
+            run("rescued", 4, "ok", 44.0, wall=1500, reason="rescued at 0.1 of the Rayleigh time after: x")]
     record = _write_record(tmp_path / "rec.csv", rows)
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
 
@@ -397,6 +398,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
     assert "reruns in place of blow-ups: 1; seeds 3 from small; blow-ups without a rerun: 1 (seeds 4)" in r.stdout
     assert "heaps 40.00, 42.00, 50.00\n" in r.stdout and "wall per run 300-2300 s" in r.stdout, r.stdout
+    r = probe_record("--rescue-from", "base", "small", "rescued")  # a rescue's wall already has both attempts
+    assert "seeds 3 from small; seeds 4 from rescued\n" in r.stdout and "wall per run 1000-2300 s" in r.stdout, r.stdout
     r = probe_record("--compare", "base", "other")
     assert r.returncode == 0 and "0 seeds a heap in both, no paired interval" in r.stdout, r.stdout
     r = probe_record("--rescue-from", "base", "other")
