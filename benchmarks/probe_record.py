@@ -327,7 +327,7 @@ def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) ->
 
 def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
     """PROBE minus REFERENCE seed by seed, over the seeds that give a heap in both, with the
-    paired t 95 % CI (the seed's packing shared, so its share of the scatter cancels)."""
+    paired t 95 % CI (a seed fixes the insertion, so the part of the scatter it carries cancels)."""
     from scipy import stats
 
     ref_heaps = {r["seed"]: r["angle_deg"] for r in ref if is_heap(r)}
