@@ -112,9 +112,10 @@ def main() -> None:
     for probe, runs in probes.items():
         print(_summary(probe, runs, target, tol, a.half_width))
     if a.compare:
-        missing = [p for p in a.compare if p not in probes]
-        if missing:
-            ap.error(f"--compare: no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+        try:
+            _known(a.compare, probes)
+        except InputError as exc:
+            ap.error(f"--compare: {exc}")
         print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare))
         print(_paired(*(probes[p] for p in a.compare), *a.compare))
     if a.rescue_from:
@@ -325,6 +326,12 @@ def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) ->
             f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)")
 
 
+def _known(names: list[str], probes: dict[str, list[dict]]) -> None:
+    """Refuse a probe name the record does not hold, naming those it does."""
+    if missing := [p for p in names if p not in probes]:
+        raise InputError(f"no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+
+
 def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
     """PROBE minus REFERENCE seed by seed, over the seeds that give a heap in both, with the
     paired t 95 % CI (a seed fixes the insertion, so the part of the scatter it carries cancels)."""
@@ -350,8 +357,7 @@ def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float
     would have given it."""
     if len(names) < 2:
         raise InputError("give the probe and at least one probe of its reruns")
-    if missing := [p for p in names if p not in probes]:
-        raise InputError(f"no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+    _known(names, probes)
     base, *others = names
     params = probes[base][-1]["parameters"]
     for p in others:
