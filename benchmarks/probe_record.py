@@ -25,7 +25,9 @@ column that stands or a run that blows up costs its time and gives no heap), how
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps and, over the seeds that give
-a heap in both, the paired one. ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run
+a heap in both, the paired one. A probe named ``A+B`` there (or in ``--rescue-from``) is the
+union of probes A and B, runs of one setting over different seeds, whose summary is printed
+first. ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run
 that blew up replaced by its seed's run in RERUNS (probes of the same parameters, at a
 smaller step, say): the verdict PROBE would have had with the runner's rescue option on, so
 that the blow-ups' selection of seeds can be told from the heaps.
@@ -80,7 +82,8 @@ def main() -> None:
     ap.add_argument("--half-width", type=float, default=2.0,
                     help="the 95 %% CI half-width (deg) whose cost in heaps is printed (default: 2, issue 14's goal)")
     ap.add_argument("--compare", nargs=2, metavar=("PROBE", "REFERENCE"), default=None,
-                    help="print PROBE's heap mean minus REFERENCE's with its Welch 95 %% CI")
+                    help="print PROBE's heap mean minus REFERENCE's with its Welch 95 %% CI and, over "
+                         "their shared seeds, the paired one; A+B names the union of probes A and B")
     ap.add_argument("--rescue-from", nargs="+", metavar="PROBE", default=None,
                     help="PROBE, then probes of the same parameters: PROBE's verdict with each run that blew up "
                          "replaced by its seed's run in the first of the others that did not")
@@ -111,6 +114,13 @@ def main() -> None:
     probes = by_probe([r for r in rows if r["fidelity"] == a.fidelity])
     for probe, runs in probes.items():
         print(_summary(probe, runs, target, tol, a.half_width))
+    for flag, names in (("--compare", a.compare), ("--rescue-from", a.rescue_from)):
+        try:
+            for name in dict.fromkeys(n for n in names or () if "+" in n and n not in probes):
+                probes[name] = _pooled(name, probes)
+                print(_summary(name, probes[name], target, tol, a.half_width))
+        except InputError as exc:
+            ap.error(f"{flag}: {exc}")
     if a.compare:
         try:
             _known(a.compare, probes)
@@ -330,6 +340,25 @@ def _known(names: list[str], probes: dict[str, list[dict]]) -> None:
     """Refuse a probe name the record does not hold, naming those it does."""
     if missing := [p for p in names if p not in probes]:
         raise InputError(f"no probe {missing[0]!r} in the record; known: {', '.join(probes)}")
+
+
+def _pooled(name: str, probes: dict[str, list[dict]]) -> list[dict]:
+    """The runs of the probes that ``name`` joins with ``+`` (a set of seeds run in two
+    folders, say), which must share their parameters and inputs and repeat no seed."""
+    parts = name.split("+")
+    _known(parts, probes)
+    first = probes[parts[0]][-1]
+    for p in parts[1:]:
+        last = probes[p][-1]
+        for key, what in (("parameters", "parameters"), ("inputs", "inputs")):
+            if last[key] != first[key]:
+                raise InputError(f"{name}: {p} has other {what} than {parts[0]} ({last[key] or 'the defaults'} "
+                                 f"against {first[key] or 'the defaults'}); pool only runs of one setting")
+    runs = [r for p in parts for r in probes[p]]
+    if repeated := sorted({str(s) for s, k in Counter(r["seed"] for r in runs).items() if k > 1}):
+        raise InputError(f"{name}: seed {', '.join(repeated)} is in more than one of {', '.join(parts)}; "
+                         f"pool probes of different seeds")
+    return sorted(runs, key=_seed_key)
 
 
 def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:

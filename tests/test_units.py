@@ -369,7 +369,8 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
 def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     """``--compare`` pairs the seeds that are heaps in both probes (paired t CI); ``--rescue-from``
     judges a probe with its blow-ups replaced by the same seeds' reruns at both attempts' cost,
-    says which blow-ups had none, and refuses reruns of other parameters."""
+    says which blow-ups had none, and refuses reruns of other parameters; ``A+B`` pools two probes
+    of one setting and refuses a repeated seed, other parameters and an unknown probe."""
     import subprocess
     import sys
 
@@ -382,7 +383,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
             run("base", 4, "unstable", wall=300), run("small", 1, "ok", 41.0), run("small", 2, "ok", 45.0),
             run("small", 3, "ok", 50.0, wall=2000), run("small", 4, "unstable"),
             run("other", 3, "ok", 50.0, params="jkr_surface_energy=0.2"),
-            run("rescued", 4, "ok", 44.0, wall=1500, reason="rescued at 0.1 of the Rayleigh time after: x")]
+            run("rescued", 4, "ok", 44.0, wall=1500, reason="rescued at 0.1 of the Rayleigh time after: x"),
+            run("more", 5, "ok", 43.0), run("more", 6, "ok", 39.0)]
     record = _write_record(tmp_path / "rec.csv", rows)
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
 
@@ -407,6 +409,18 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
         "jkr_surface_energy=0.12)" in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = probe_record("--rescue-from", "base")
     assert r.returncode == 2 and "give the probe and at least one probe of its reruns" in r.stderr, r.stderr
+    r = probe_record("--compare", "small+more", "base")  # A+B: one setting's seeds from two folders
+    assert r.returncode == 0, r.stderr
+    assert "small+more: 6 runs (ok 5, unstable 1)\n" in r.stdout and "heaps 41.00, 45.00, 50.00, 43.00, 39.00\n" \
+        in r.stdout, r.stdout
+    ci = __import__("scipy").stats.ttest_ind([41, 45, 50, 43, 39], [40, 42], equal_var=False).confidence_interval()
+    assert (f"small+more against base: +2.60 deg (n = 5 and 2, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)"
+            in r.stdout and "+2.00 +- 1.41 deg over the 2 seeds a heap in both (1, 2)" in r.stdout), r.stdout
+    for pool, why in (("small+rescued", "small+rescued: seed 4 is in more than one of small, rescued"),
+                      ("base+other", "base+other: other has other parameters than base"),
+                      ("base+nope", "no probe 'nope' in the record")):
+        r = probe_record("--compare", pool, "base")
+        assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
