@@ -24,8 +24,8 @@ scatter (``strawcal.verdict.seeds_for_half_width``) and over the sd's own 95 % C
 column that stands or a run that blows up costs its time and gives no heap), how often a
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
-``--compare`` prints the Welch difference of two probes' heaps and, over the seeds that give
-a heap in both, the paired one. A probe named ``A+B`` there (or in ``--rescue-from``) is the
+``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
+its F interval and, over the seeds that give a heap in both, the paired difference. A probe named ``A+B`` there (or in ``--rescue-from``) is the
 union of probes A and B, runs of one setting over different seeds, whose summary is printed
 first. ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run
 that blew up replaced by its seed's run in RERUNS (probes of the same parameters, at a
@@ -332,8 +332,13 @@ def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) ->
     if len(heaps) < 2 or len(ref) < 2:
         return f"{name} against {ref_name}: fewer than two heaps on a side, no interval"
     ci = stats.ttest_ind(heaps, ref, equal_var=False).confidence_interval(0.95)
+    ratio = statistics.stdev(heaps) / statistics.stdev(ref)
+    dfs = (len(heaps) - 1, len(ref) - 1)
+    low, high = (ratio / math.sqrt(stats.f.ppf(q, *dfs)) for q in (0.975, 0.025))
     return (f"{name} against {ref_name}: {statistics.fmean(heaps) - statistics.fmean(ref):+.2f} deg "
-            f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)")
+            f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg); sd ratio "
+            f"{ratio:.2f} (95 % CI {low:.2f}-{high:.2f}, F, normal heaps; the heaps a half-width takes go "
+            f"with its square)")
 
 
 def _known(names: list[str], probes: dict[str, list[dict]]) -> None:

@@ -367,10 +367,11 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
 
 
 def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
-    """``--compare`` pairs the seeds that are heaps in both probes (paired t CI); ``--rescue-from``
-    judges a probe with its blow-ups replaced by the same seeds' reruns at both attempts' cost,
-    says which blow-ups had none, and refuses reruns of other parameters; ``A+B`` pools two probes
-    of one setting and refuses a repeated seed, other parameters and an unknown probe."""
+    """``--compare`` prints the sd ratio's F interval and pairs the seeds that are heaps in both
+    probes (paired t CI); ``--rescue-from`` judges a probe with its blow-ups replaced by the same
+    seeds' reruns at both attempts' cost, says which blow-ups had none, and refuses reruns of
+    other parameters; ``A+B`` pools two probes of one setting and refuses a repeated seed, other
+    parameters and an unknown probe."""
     import subprocess
     import sys
 
@@ -395,6 +396,10 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     r = probe_record("--compare", "small", "base", "--rescue-from", "base", "small")
     assert r.returncode == 0, r.stderr
     half = __import__("scipy").stats.t.ppf(0.975, 1) * 2 ** 0.5 / 2 ** 0.5  # diffs 1 and 3: sd 2**0.5, n 2
+    sd, sd_ref = np.std([41, 45, 50], ddof=1), 2 ** 0.5  # small's heaps against base's 40, 42
+    f = __import__("scipy").stats.f
+    assert (f"sd ratio {sd / sd_ref:.2f} (95 % CI {sd / sd_ref / f.ppf(0.975, 2, 1) ** 0.5:.2f}-"
+            f"{sd / sd_ref / f.ppf(0.025, 2, 1) ** 0.5:.2f}, F, normal heaps") in r.stdout, r.stdout
     assert (f"small against base seed by seed: +2.00 +- 1.41 deg over the 2 seeds a heap in both (1, 2), paired "
             f"95 % CI {2 - half:+.2f} to {2 + half:+.2f} deg") in r.stdout, r.stdout
     assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
