@@ -25,7 +25,9 @@ column that stands or a run that blows up costs its time and gives no heap), how
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
-its F interval and, over the seeds that give a heap in both, the paired difference. A probe named ``A+B`` there (or in ``--rescue-from``) is the
+its F interval and, over the seeds that give a heap in both, the paired difference. ``--lump-flanks K`` judges every finished run with K or more steep flanks a lump instead of
+strawcal's two (the record keeps strawcal's), to show how far a verdict hangs on that rule.
+A probe named ``A+B`` there (or in ``--rescue-from``) is the
 union of probes A and B, runs of one setting over different seeds, whose summary is printed
 first. ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run
 that blew up replaced by its seed's run in RERUNS (probes of the same parameters, at a
@@ -42,7 +44,8 @@ pooled no-heap and blow-up counts of the probes it fits. Usage:
 
     python benchmarks/probe_record.py [FOLDERS ...] [--record benchmarks/records/standard_probes.csv]
         [--fidelity standard] [--config F] [--half-width 2] [--compare PROBE REFERENCE]
-        [--rescue-from PROBE RERUNS ...] [--trend FACTOR PROBE PROBE ...] [--plot benchmarks/records/standard_probes.png]
+        [--rescue-from PROBE RERUNS ...] [--trend FACTOR PROBE PROBE ...] [--lump-flanks K]
+        [--plot benchmarks/records/standard_probes.png]
         [--trend-plot PNG]
 """
 
@@ -64,7 +67,13 @@ from strawcal.geometric import wall_flanks
 from strawcal.render import measure_views
 from strawcal.runner import LOG_NAME, stored_instability
 from strawcal.store import FINISHED_OK, stored_results
-from strawcal.verdict import equivalence_verdict, partly_standing, sd_ci95, seeds_for_half_width
+from strawcal.verdict import (
+    PARTLY_STANDING_FLANKS,
+    equivalence_verdict,
+    partly_standing,
+    sd_ci95,
+    seeds_for_half_width,
+)
 
 HERE = Path(__file__).resolve().parent
 RECORD = HERE / "records" / "standard_probes.csv"
@@ -90,9 +99,16 @@ def main() -> None:
     ap.add_argument("--trend", nargs="+", metavar="FACTOR_OR_PROBE", default=None,
                     help="FACTOR (name or code) and two or more probes that differ in it only: the line of "
                          "the heaps against it and its values whose 95 %% band holds the target")
+    ap.add_argument("--lump-flanks", type=int, default=None, metavar="K",
+                    help="judge a finished run with K or more flanks steeper than 70 deg a partly standing lump "
+                         f"(default: strawcal's rule, {PARTLY_STANDING_FLANKS}): how far a verdict hangs on that "
+                         "rule; the record keeps strawcal's")
     ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
     ap.add_argument("--trend-plot", type=Path, default=None, help="with --trend: draw the line and its band here (PNG)")
     a = ap.parse_args()
+    if a.lump_flanks is not None and a.lump_flanks < 1:
+        ap.error(f"--lump-flanks {a.lump_flanks}: give a count of flanks of at least 1 (strawcal's rule is "
+                 f"{PARTLY_STANDING_FLANKS})")
     for flag, out in (("--plot", a.plot), ("--trend-plot", a.trend_plot)):
         if out is not None and (why := _unwritable(out)):
             ap.error(f"{flag} {out}: {why}; give a PNG path in a folder you can write")
@@ -110,6 +126,11 @@ def main() -> None:
                       key=lambda r: (r["probe"], _seed_key(r)))
         _write(a.record, rows)
         print(f"recorded {len(fresh)} runs of {len(a.folders)} folders in {a.record} ({len(rows)} rows in all)")
+    if a.lump_flanks is not None:
+        rows = [{**r, "partly_standing": r["status"] == "ok" and r["angle_deg"] is not None
+                 and int(r["steep_flanks"]) >= a.lump_flanks} if r["steep_flanks"] else r for r in rows]
+        print(f"lumps judged here at {a.lump_flanks} or more of a run's flanks steeper than 70 deg "
+              f"(strawcal's rule, and the record's: {PARTLY_STANDING_FLANKS})")
     target, tol = cfg.target(), cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
     probes = by_probe([r for r in rows if r["fidelity"] == a.fidelity])
     for probe, runs in probes.items():

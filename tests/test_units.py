@@ -428,6 +428,35 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
         assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+def test_probe_record_judges_lumps_at_another_count_of_steep_flanks(tmp_path):
+    """``--lump-flanks K``: a heap with K steep flanks becomes a lump and a lump with fewer than
+    K a heap, in the summary only (the record keeps strawcal's rule); K = 0 is refused."""
+    import subprocess
+    import sys
+
+    rows = [{"probe": "p", "run": f"seed{s}", "seed": s, "fidelity": "standard", "status": "ok", "angle_deg": a,
+             "partly_standing": k >= 2, "steep_flanks": k} for s, a, k in ((1, 40.0, 0), (2, 42.0, 0), (3, 44.0, 0),
+                                                                          (4, 50.0, 1), (5, 55.0, 2))]
+    record = _write_record(tmp_path / "rec.csv", rows)
+    before = record.read_bytes()
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
+
+    def probe_record(*args):
+        return subprocess.run([sys.executable, str(script), "--record", str(record), *args],
+                              capture_output=True, text=True, timeout=300)
+
+    for args, heaps, lumps in (((), "40.00, 42.00, 44.00, 50.00", "55.00 deg"),
+                               (("--lump-flanks", "1"), "40.00, 42.00, 44.00", "50.00, 55.00 deg"),
+                               (("--lump-flanks", "3"), "40.00, 42.00, 44.00, 50.00, 55.00", None)):
+        r = probe_record(*args)
+        assert r.returncode == 0 and f"  heaps {heaps}\n" in r.stdout, (args, r.stdout, r.stderr)
+        assert (f"not in the mean: {lumps})" in r.stdout) if lumps else "columns partly stood" not in r.stdout, r.stdout
+    assert "lumps judged here at 3 or more of a run's flanks steeper than 70 deg" in r.stdout
+    assert record.read_bytes() == before
+    r = probe_record("--lump-flanks", "0")
+    assert r.returncode == 2 and "--lump-flanks 0: give a count of flanks of at least 1" in r.stderr, r.stderr
+
+
 def test_fill_covariates_finds_a_covariate_that_drives_the_angle(tmp_path):
     """benchmarks/fill_covariates.py: heaps whose angle follows the fill height (40 + 500 (h -
     0.17) deg, +-0.3 deg) and not the sphere count give r near +1 for the fill height and near 0
