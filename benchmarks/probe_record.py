@@ -25,14 +25,14 @@ column that stands or a run that blows up costs its time and gives no heap), how
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
-its F interval and, over the seeds that give a heap in both, the paired difference. ``--lump-flanks K`` judges every finished run with K or more steep flanks a lump instead of
+its F interval and, over the seeds that give a heap in both, the paired difference.
+``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
+seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
+PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
+seeds can be told from the heaps. A probe named ``A+B`` in either is the union of probes A
+and B, runs of one setting over different seeds, whose summary is printed first.
+``--lump-flanks K`` judges every finished run with K or more steep flanks a lump instead of
 strawcal's two (the record keeps strawcal's), to show how far a verdict hangs on that rule.
-A probe named ``A+B`` there (or in ``--rescue-from``) is the
-union of probes A and B, runs of one setting over different seeds, whose summary is printed
-first. ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run
-that blew up replaced by its seed's run in RERUNS (probes of the same parameters, at a
-smaller step, say): the verdict PROBE would have had with the runner's rescue option on, so
-that the blow-ups' selection of seeds can be told from the heaps.
 
 ``--trend FACTOR PROBE PROBE ...`` fits a straight line (statsmodels OLS) to the heaps of
 probes that differ in one factor only and prints the factor's values at which the line's
@@ -376,9 +376,9 @@ def _pooled(name: str, probes: dict[str, list[dict]]) -> list[dict]:
     first = probes[parts[0]][-1]
     for p in parts[1:]:
         last = probes[p][-1]
-        for key, what in (("parameters", "parameters"), ("inputs", "inputs")):
+        for key in ("parameters", "inputs"):
             if last[key] != first[key]:
-                raise InputError(f"{name}: {p} has other {what} than {parts[0]} ({last[key] or 'the defaults'} "
+                raise InputError(f"{name}: {p} has other {key} than {parts[0]} ({last[key] or 'the defaults'} "
                                  f"against {first[key] or 'the defaults'}); pool only runs of one setting")
     runs = [r for p in parts for r in probes[p]]
     if repeated := sorted({str(s) for s, k in Counter(r["seed"] for r in runs).items() if k > 1}):
