@@ -25,7 +25,8 @@ column that stands or a run that blows up costs its time and gives no heap), how
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
-its F interval and, over the seeds that give a heap in both, the paired difference.
+its F interval, over the seeds that give a heap in both the paired difference and the
+Pearson r of their angles, and the blow-up counts with Fisher's exact test.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
 PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
@@ -149,6 +150,7 @@ def main() -> None:
             ap.error(f"--compare: {exc}")
         print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare))
         print(_paired(*(probes[p] for p in a.compare), *a.compare))
+        print(_blow_ups(*(probes[p] for p in a.compare), *a.compare))
     if a.rescue_from:
         try:
             print(_rescued(a.rescue_from, probes, target, tol, a.half_width))
@@ -400,9 +402,24 @@ def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
                 f"{'(' + seeds + ') ' if pairs else ''}a heap in both, no paired interval")
     diffs = [x - y for _, x, y in pairs]
     ci = stats.ttest_1samp(diffs, 0.0).confidence_interval(0.95)
-    return (f"{name} against {ref_name} seed by seed: {statistics.fmean(diffs):+.2f} +- {statistics.stdev(diffs):.2f} "
+    text = (f"{name} against {ref_name} seed by seed: {statistics.fmean(diffs):+.2f} +- {statistics.stdev(diffs):.2f} "
             f"deg over the {len(pairs)} seeds a heap in both ({seeds}), paired 95 % CI {ci.low:+.2f} to "
             f"{ci.high:+.2f} deg")
+    if len(pairs) >= 3:  # how much of its heap a seed keeps from one probe to the other
+        r = stats.pearsonr([x for _, x, _ in pairs], [y for _, _, y in pairs])
+        text += f"; the seeds' two angles correlate by Pearson r = {r.statistic:+.2f} (p = {r.pvalue:.2f})"
+    return text
+
+
+def _blow_ups(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
+    """The two probes' shares of blown-up runs and Fisher's exact test of their difference."""
+    from scipy import stats
+
+    k, n = sum(r["status"] == "unstable" for r in runs), len(runs)
+    k_ref, n_ref = sum(r["status"] == "unstable" for r in ref), len(ref)
+    p = stats.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue
+    return (f"{name} against {ref_name}, blown up: {k} of {n} runs against {k_ref} of {n_ref} "
+            f"(Fisher's exact p = {p:.2f})")
 
 
 def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float, half_width: float) -> str:

@@ -385,7 +385,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
             run("small", 3, "ok", 50.0, wall=2000), run("small", 4, "unstable"),
             run("other", 3, "ok", 50.0, params="jkr_surface_energy=0.2"),
             run("rescued", 4, "ok", 44.0, wall=1500, reason="rescued at 0.1 of the Rayleigh time after: x"),
-            run("more", 5, "ok", 43.0), run("more", 6, "ok", 39.0)]
+            run("more", 5, "ok", 43.0), run("more", 6, "ok", 39.0),
+            run("again", 1, "ok", 40.5), run("again", 2, "ok", 44.0), run("again", 3, "ok", 49.0)]
     record = _write_record(tmp_path / "rec.csv", rows)
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
 
@@ -402,6 +403,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
             f"{sd / sd_ref / f.ppf(0.025, 2, 1) ** 0.5:.2f}, F, normal heaps") in r.stdout, r.stdout
     assert (f"small against base seed by seed: +2.00 +- 1.41 deg over the 2 seeds a heap in both (1, 2), paired "
             f"95 % CI {2 - half:+.2f} to {2 + half:+.2f} deg") in r.stdout, r.stdout
+    p = __import__("scipy").stats.fisher_exact([[1, 3], [2, 2]]).pvalue
+    assert f"small against base, blown up: 1 of 4 runs against 2 of 4 (Fisher's exact p = {p:.2f})" in r.stdout
     assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
     assert "reruns in place of blow-ups: 1; seeds 3 from small; blow-ups without a rerun: 1 (seeds 4)" in r.stdout
     assert "heaps 40.00, 42.00, 50.00\n" in r.stdout and "wall per run 300-2300 s" in r.stdout, r.stdout
@@ -421,6 +424,10 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     ci = __import__("scipy").stats.ttest_ind([41, 45, 50, 43, 39], [40, 42], equal_var=False).confidence_interval()
     assert (f"small+more against base: +2.60 deg (n = 5 and 2, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg)"
             in r.stdout and "+2.00 +- 1.41 deg over the 2 seeds a heap in both (1, 2)" in r.stdout), r.stdout
+    r = probe_record("--compare", "small", "again")  # three seeds a heap in both: their angles' Pearson r
+    pearson = __import__("scipy").stats.pearsonr([41, 45, 50], [40.5, 44, 49])
+    assert ("over the 3 seeds a heap in both (1, 2, 3), paired" in r.stdout and f"Pearson r = "
+            f"{pearson.statistic:+.2f} (p = {pearson.pvalue:.2f})" in r.stdout), r.stdout
     for pool, why in (("small+rescued", "small+rescued: seed 4 is in more than one of small, rescued"),
                       ("base+other", "base+other: other has other parameters than base"),
                       ("base+nope", "no probe 'nope' in the record")):
