@@ -334,6 +334,11 @@ def _cost(sd: float, n_heaps: int, n_runs: int, walls: list[float], half_width: 
     return text
 
 
+def _blown(runs: list[dict]) -> int:
+    """How many of the runs blew up (recorded ``unstable``)."""
+    return sum(r["status"] == "unstable" for r in runs)
+
+
 def _rates(runs: list[dict]) -> str:
     """How often a finished column gave no heap (it stood or partly stood) and a run blew up,
     with Clopper-Pearson 95 % CIs."""
@@ -343,7 +348,7 @@ def _rates(runs: list[dict]) -> str:
         ci = stats.binomtest(k, n).proportion_ci(0.95)
         return f"{k} of {n} ({100 * ci.low:.0f}-{100 * ci.high:.0f} %)"
     no_heap = sum(r["status"] == "standing" or r["partly_standing"] for r in runs)
-    blown = sum(r["status"] == "unstable" for r in runs)
+    blown = _blown(runs)
     return (f"no heap (stood or partly stood): {share(no_heap, no_heap + len(heaps_of(runs)))} of the finished "
             f"columns; blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
 
@@ -415,8 +420,7 @@ def _blow_ups(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> st
     """The two probes' shares of blown-up runs and Fisher's exact test of their difference."""
     from scipy import stats
 
-    k, n = sum(r["status"] == "unstable" for r in runs), len(runs)
-    k_ref, n_ref = sum(r["status"] == "unstable" for r in ref), len(ref)
+    k, n, k_ref, n_ref = _blown(runs), len(runs), _blown(ref), len(ref)
     p = stats.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue
     return (f"{name} against {ref_name}, blown up: {k} of {n} runs against {k_ref} of {n_ref} "
             f"(Fisher's exact p = {p:.2f})")
