@@ -25,7 +25,8 @@ column that stands or a run that blows up costs its time and gives no heap), how
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
-its F interval, over the seeds that give a heap in both the paired difference and the
+its F interval, how many heaps each probe needs for a ``--half-width`` interval on that
+difference at their pooled sd, over the seeds that give a heap in both the paired difference and the
 Pearson r of their angles, and the blow-up counts with Fisher's exact test.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
@@ -148,7 +149,7 @@ def main() -> None:
             _known(a.compare, probes)
         except InputError as exc:
             ap.error(f"--compare: {exc}")
-        print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare))
+        print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare, a.half_width))
         print(_paired(*(probes[p] for p in a.compare), *a.compare))
         print(_blow_ups(*(probes[p] for p in a.compare), *a.compare))
     if a.rescue_from:
@@ -353,8 +354,10 @@ def _rates(runs: list[dict]) -> str:
             f"columns; blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
 
 
-def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) -> str:
-    """PROBE minus REFERENCE on the heaps' means, with the Welch 95 % CI."""
+def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str, half_width: float) -> str:
+    """PROBE minus REFERENCE on the heaps' means, with the Welch 95 % CI, and how many heaps
+    each probe needs for a 95 % CI half-width of ``half_width`` on that difference at their
+    pooled sd (as many on both sides: the difference's sd is the pooled one times root 2)."""
     from scipy import stats
 
     if len(heaps) < 2 or len(ref) < 2:
@@ -363,10 +366,13 @@ def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str) ->
     ratio = statistics.stdev(heaps) / statistics.stdev(ref)
     dfs = (len(heaps) - 1, len(ref) - 1)
     low, high = (ratio / math.sqrt(stats.f.ppf(q, *dfs)) for q in (0.975, 0.025))
+    pooled = math.sqrt((dfs[0] * statistics.variance(heaps) + dfs[1] * statistics.variance(ref)) / sum(dfs))
+    need = seeds_for_half_width(pooled * math.sqrt(2.0), half_width)
     return (f"{name} against {ref_name}: {statistics.fmean(heaps) - statistics.fmean(ref):+.2f} deg "
             f"(n = {len(heaps)} and {len(ref)}, Welch 95 % CI {ci.low:+.2f} to {ci.high:+.2f} deg); sd ratio "
             f"{ratio:.2f} (95 % CI {low:.2f}-{high:.2f}, F, normal heaps; the heaps a half-width takes go "
-            f"with its square)")
+            f"with its square); a 95 % CI half-width of {half_width:g} deg on this difference takes about "
+            f"{need} heaps a probe at their pooled sd of {pooled:.2f} deg")
 
 
 def _known(names: list[str], probes: dict[str, list[dict]]) -> None:

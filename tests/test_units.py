@@ -265,6 +265,9 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
                        capture_output=True, text=True, timeout=300)
     half = __import__("scipy").stats.t.ppf(0.975, 2) * 8 ** 0.5  # Welch df 2, se sqrt(8/2 + 8/2)
     assert f"+0.00 deg (n = 2 and 2, Welch 95 % CI {-half:+.2f} to {half:+.2f} deg)" in r.stdout, r.stdout
+    # pooled sd 2.83, so the difference's sd is 4: t_17 2.11 * 4 / 18**0.5 < 2 < t_16 2.12 * 4 / 17**0.5
+    assert "half-width of 2 deg on this difference takes about 18 heaps a probe at their pooled sd of 2.83 deg" \
+        in r.stdout, r.stdout
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "nope"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "--compare: no probe 'nope' in the record" in r.stderr
