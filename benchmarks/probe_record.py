@@ -27,7 +27,8 @@ each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
 its F interval, how many heaps each probe needs for a ``--half-width`` interval on that
 difference at their pooled sd, over the seeds that give a heap in both the paired difference and the
-Pearson r of their angles, and the blow-up counts with Fisher's exact test.
+Pearson r of their angles, and the blow-up counts with Fisher's exact test and, over the
+shared seeds, McNemar's.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
 PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
@@ -423,13 +424,25 @@ def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
 
 
 def _blow_ups(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
-    """The two probes' shares of blown-up runs and Fisher's exact test of their difference."""
+    """The two probes' shares of blown-up runs and Fisher's exact test of their difference;
+    over the seeds run in both, the seeds that blew up in one only and McNemar's exact test
+    (a binomial test of those discordant seeds; fair only where the shared seeds were not
+    picked by how either probe's runs ended)."""
     from scipy import stats
 
     k, n, k_ref, n_ref = _blown(runs), len(runs), _blown(ref), len(ref)
     p = stats.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue
-    return (f"{name} against {ref_name}, blown up: {k} of {n} runs against {k_ref} of {n_ref} "
+    text = (f"{name} against {ref_name}, blown up: {k} of {n} runs against {k_ref} of {n_ref} "
             f"(Fisher's exact p = {p:.2f})")
+    ref_blown = {r["seed"]: _blown([r]) for r in ref}
+    shared = [(_blown([r]), ref_blown[r["seed"]]) for r in runs if r["seed"] in ref_blown]
+    if shared:
+        only, only_ref = sum(a > b for a, b in shared), sum(b > a for a, b in shared)
+        text += (f"; over the {len(shared)} seeds run in both, {only} blew up in {name} only and {only_ref} in "
+                 f"{ref_name} only")
+        if only + only_ref:
+            text += f" (McNemar's exact p = {stats.binomtest(only, only + only_ref).pvalue:.2f})"
+    return text
 
 
 def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float, half_width: float) -> str:

@@ -268,6 +268,7 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     # pooled sd 2.83, so the difference's sd is 4: t_17 2.11 * 4 / 18**0.5 < 2 < t_16 2.12 * 4 / 17**0.5
     assert "half-width of 2 deg on this difference takes about 18 heaps a probe at their pooled sd of 2.83 deg" \
         in r.stdout, r.stdout
+    assert "over the 4 seeds run in both, 0 blew up in probe_a only and 0 in probe_a only\n" in r.stdout
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "nope"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "--compare: no probe 'nope' in the record" in r.stderr
@@ -407,7 +408,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     assert (f"small against base seed by seed: +2.00 +- 1.41 deg over the 2 seeds a heap in both (1, 2), paired "
             f"95 % CI {2 - half:+.2f} to {2 + half:+.2f} deg") in r.stdout, r.stdout
     p = __import__("scipy").stats.fisher_exact([[1, 3], [2, 2]]).pvalue
-    assert f"small against base, blown up: 1 of 4 runs against 2 of 4 (Fisher's exact p = {p:.2f})" in r.stdout
+    assert f"small against base, blown up: 1 of 4 runs against 2 of 4 (Fisher's exact p = {p:.2f}); over the 4 " \
+        "seeds run in both, 0 blew up in small only and 1 in base only (McNemar's exact p = 1.00)" in r.stdout
     assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
     assert "reruns in place of blow-ups: 1; seeds 3 from small; blow-ups without a rerun: 1 (seeds 4)" in r.stdout
     assert "heaps 40.00, 42.00, 50.00\n" in r.stdout and "wall per run 300-2300 s" in r.stdout, r.stdout
