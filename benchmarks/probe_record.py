@@ -25,10 +25,10 @@ column that stands or a run that blows up costs its time and gives no heap), how
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
-its F interval, how many heaps each probe needs for a ``--half-width`` interval on that
-difference at their pooled sd, over the seeds that give a heap in both the paired difference and the
-Pearson r of their angles, and the blow-up counts with Fisher's exact test and, over the
-shared seeds, McNemar's.
+its F interval and how many heaps each probe needs for a ``--half-width`` interval on that
+difference at their pooled sd; over the seeds that give a heap in both, the paired
+difference and the Pearson r of their angles; and the blow-up counts with Fisher's exact
+test and, over the shared seeds, McNemar's.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
 PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
