@@ -109,6 +109,9 @@ def main() -> None:
     ap.add_argument("--plot", type=Path, default=None, help="write the forest plot here (PNG)")
     ap.add_argument("--trend-plot", type=Path, default=None, help="with --trend: draw the line and its band here (PNG)")
     a = ap.parse_args()
+    if not (math.isfinite(a.half_width) and a.half_width > 0):
+        ap.error(f"--half-width {a.half_width:g}: give a finite 95 % CI half-width in degrees above 0 (issue "
+                 "14's goal is 2)")
     if a.lump_flanks is not None and a.lump_flanks < 1:
         ap.error(f"--lump-flanks {a.lump_flanks}: give a count of flanks of at least 1 (strawcal's rule is "
                  f"{PARTLY_STANDING_FLANKS})")

@@ -272,6 +272,10 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "nope"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "--compare: no probe 'nope' in the record" in r.stderr
+    for bad in ("0", "-1", "nan"):
+        r = subprocess.run([sys.executable, str(script), "--record", str(record), "--half-width", bad],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 2 and "above 0" in r.stderr and "Traceback" not in r.stderr, r.stderr
     record.write_text("probe,angle\nx,1\n")
     r = subprocess.run([sys.executable, str(script), "--record", str(record)], capture_output=True, text=True,
                        timeout=300)
