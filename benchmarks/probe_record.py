@@ -22,7 +22,8 @@ not in the mean), how many heaps a 95 % CI half-width of ``--half-width`` would 
 scatter (``strawcal.verdict.seeds_for_half_width``) and over the sd's own 95 % CI
 (``strawcal.verdict.sd_ci95``), how many runs and hours that is at the probe's heap yield (a
 column that stands or a run that blows up costs its time and gives no heap), how often a
-column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), and with ``--plot`` draws
+column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), the probe's wall time
+in all and per heap (the price of a step or a setting, its blow-ups and lumps paid), and with ``--plot`` draws
 each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
 its F interval and how many heaps each probe needs for a ``--half-width`` interval on that
@@ -311,8 +312,11 @@ def _summary(probe: str, runs: list[dict], target, tol: float, half_width: float
     inputs = runs[-1]["inputs"] if inputs is None else inputs
     inputs = f"; {inputs}" if inputs else ""
     walls = [float(r["wall_time_s"]) for r in runs if r["wall_time_s"]]
-    wall = f"\n  wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
     heaps = heaps_of(runs)
+    wall = f"\n  wall per run {min(walls):.0f}-{max(walls):.0f} s" if walls else ""
+    if walls and heaps:  # what a heap costs, the runs that gave none paid for (a step's or a setting's price)
+        wall += (f"; {sum(walls) / 3600:.1f} h in all ({sum(walls) / 7200:.1f} h two at a time), "
+                 f"{sum(walls) / len(heaps):.0f} s a heap")
     if len(heaps) < 2:
         angles = f"\n  heaps: {', '.join(f'{x:.2f}' for x in heaps) or 'none'} (n = {len(heaps)}: no interval)"
         return f"{head}\n  {what}{inputs}{angles}{wall}"

@@ -417,6 +417,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
     assert "reruns in place of blow-ups: 1; seeds 3 from small; blow-ups without a rerun: 1 (seeds 4)" in r.stdout
     assert "heaps 40.00, 42.00, 50.00\n" in r.stdout and "wall per run 300-2300 s" in r.stdout, r.stdout
+    assert "wall per run 300-1000 s; 0.7 h in all (0.4 h two at a time), 1300 s a heap" in r.stdout, r.stdout
+    assert "wall per run 300-2300 s; 1.3 h in all (0.6 h two at a time), 1533 s a heap" in r.stdout, r.stdout
     r = probe_record("--rescue-from", "base", "small", "rescued")  # a rescue's wall already has both attempts
     assert "seeds 3 from small; seeds 4 from rescued\n" in r.stdout and "wall per run 1000-2300 s" in r.stdout, r.stdout
     r = probe_record("--compare", "base", "other")
