@@ -33,7 +33,7 @@ test and, over the shared seeds, McNemar's.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
 PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
-seeds can be told from the heaps. A probe named ``A+B`` in either is the union of probes A
+seeds can be told from the heaps. A probe named ``A+B`` in these or ``--trend`` is the union of probes A
 and B, runs of one setting over different seeds, whose summary is printed first.
 ``--lump-flanks K`` judges every finished run with K or more steep flanks a lump instead of
 strawcal's two (the record keeps strawcal's), to show how far a verdict hangs on that rule.
@@ -142,7 +142,7 @@ def main() -> None:
     probes = by_probe([r for r in rows if r["fidelity"] == a.fidelity])
     for probe, runs in probes.items():
         print(_summary(probe, runs, target, tol, a.half_width))
-    for flag, names in (("--compare", a.compare), ("--rescue-from", a.rescue_from)):
+    for flag, names in (("--compare", a.compare), ("--rescue-from", a.rescue_from), ("--trend", (a.trend or [])[1:])):
         try:
             for name in dict.fromkeys(n for n in names or () if "+" in n and n not in probes):
                 probes[name] = _pooled(name, probes)
@@ -558,7 +558,8 @@ def _trend_text(trend: dict, target: float) -> str:
         extra = ", ".join([f"{len(trend['lumps'][n])} partly standing left out"] * bool(trend["lumps"][n])
                           + [f"{k} {s}" for s, k in sorted(trend["failed"][n].items())])
         heaps = trend["heaps"][n]
-        at_level = f"{statistics.fmean(heaps):.2f} deg" if heaps else "no angle"
+        spread = f" +- {statistics.stdev(heaps):.2f}" if len(heaps) > 1 else ""  # the band assumes one sd
+        at_level = f"{statistics.fmean(heaps):.2f}{spread} deg" if heaps else "no angle"
         lines.append(f"  {trend['levels'][n]:g}: {at_level} over {len(heaps)} heaps ({n}"
                      + (f"; {extra})" if extra else ")"))
     lines.append(f"  line: {b0:.2f} {b1:+.2f} x deg (slope 95 % CI {c1l:+.2f} to {c1h:+.2f} deg per "

@@ -341,14 +341,16 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
                          "parameters": params, "wall_time_s": 1000})
     rows.append({"probe": "p018", "run": "seed3", "seed": 3, "fidelity": "standard", "status": "ok",
                  "angle_deg": 61.0, "partly_standing": True, "parameters": "jkr_surface_energy=0.18"})
+    rows.append({"probe": "p012b", "run": "seed3", "seed": 3, "fidelity": "standard", "status": "ok",
+                 "angle_deg": 43.0, "partly_standing": False, "parameters": "jkr_surface_energy=0.12"})
     record = _write_record(tmp_path / "rec.csv", rows)
     plot = tmp_path / "trend.png"
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012", "p018",
                         "--trend-plot", str(plot)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "trend of the heaps in jkr_surface_energy (G), n = 6 heaps:" in r.stdout
-    assert "0.06: 36.00 deg over 2 heaps (p006)" in r.stdout
-    assert "0.18: 48.00 deg over 2 heaps (p018; 1 partly standing left out)" in r.stdout
+    assert "0.06: 36.00 +- 1.41 deg over 2 heaps (p006)" in r.stdout
+    assert "0.18: 48.00 +- 1.41 deg over 2 heaps (p018; 1 partly standing left out)" in r.stdout
     assert "line: 30.00 +100.00 x deg" in r.stdout and "R2 0.96" in r.stdout, r.stdout
     assert "the line meets it at 0.123;" in r.stdout
     assert "the line and its 95 % band at the probes' levels: 0.06: 36.00 deg (" in r.stdout
@@ -357,6 +359,9 @@ def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_lin
             "columns; blown up: 0 of 7 (0-41 %) of the runs") in r.stdout, r.stdout
     band = r.stdout.split("holds it for G in ")[1].split()
     assert 0.06 < float(band[0]) < 0.123 < float(band[2]) < 0.18, band  # closed on both sides
+    r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "p012+p012b",
+                        "p018"], capture_output=True, text=True, timeout=300)  # a level's seeds from two folders
+    assert r.returncode == 0 and "0.12: 42.33 +- 1.15 deg over 3 heaps (p012+p012b)" in r.stdout, r.stdout + r.stderr
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--trend", "G", "p006", "other"],
                        capture_output=True, text=True, timeout=300)
