@@ -24,7 +24,8 @@ scatter (``strawcal.verdict.seeds_for_half_width``) and over the sd's own 95 % C
 column that stands or a run that blows up costs its time and gives no heap), how often a
 column gave no heap and a run blew up (with Clopper-Pearson 95 % CIs), the probe's wall time
 in all and per heap (the price of a step or a setting, its blow-ups and lumps paid), and with ``--plot`` draws
-each probe's heaps, their mean and 95 % CI beside the target and its tolerance.
+each recorded probe's heaps, their mean and 95 % CI beside the target and its tolerance (an
+``A+B`` union named in a flag gets no row: its runs have their own).
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
 its F interval and how many heaps each probe needs for a ``--half-width`` interval on that
 difference at their pooled sd; over the seeds that give a heap in both, the paired
@@ -140,6 +141,7 @@ def main() -> None:
               f"(strawcal's rule, and the record's: {PARTLY_STANDING_FLANKS})")
     target, tol = cfg.target(), cfg.campaign.target_angle_deg * cfg.campaign.tolerance_percent / 100
     probes = by_probe([r for r in rows if r["fidelity"] == a.fidelity])
+    recorded = list(probes)  # the plot's rows: the unions added below are the flags' business only
     for probe, runs in probes.items():
         print(_summary(probe, runs, target, tol, a.half_width))
     for flag, names in (("--compare", a.compare), ("--rescue-from", a.rescue_from), ("--trend", (a.trend or [])[1:])):
@@ -174,7 +176,7 @@ def main() -> None:
             _trend_plot(trend, target.angle_deg, tol, a.fidelity, a.trend_plot)
             print(f"trend plot: {a.trend_plot}")
     if a.plot:
-        _plot(probes, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
+        _plot({p: probes[p] for p in recorded}, cfg.campaign.target_angle_deg, tol, target.ci95_deg(), a.fidelity, a.plot)
         print(f"plot: {a.plot}")
 
 

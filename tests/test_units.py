@@ -433,8 +433,11 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
         "jkr_surface_energy=0.12)" in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = probe_record("--rescue-from", "base")
     assert r.returncode == 2 and "give the probe and at least one probe of its reruns" in r.stderr, r.stderr
-    r = probe_record("--compare", "small+more", "base")  # A+B: one setting's seeds from two folders
-    assert r.returncode == 0, r.stderr
+    r = probe_record("--compare", "small+more", "base", "--plot", str(tmp_path / "with_union.png"))
+    assert r.returncode == 0, r.stderr  # A+B: one setting's seeds from two folders, and no row of its own
+    assert probe_record("--plot", str(tmp_path / "record.png")).returncode == 0
+    shape = [__import__("cv2").imread(str(tmp_path / f)).shape for f in ("with_union.png", "record.png")]
+    assert shape[0] == shape[1], shape
     assert "small+more: 6 runs (ok 5, unstable 1)\n" in r.stdout and "heaps 41.00, 45.00, 50.00, 43.00, 39.00\n" \
         in r.stdout, r.stdout
     ci = __import__("scipy").stats.ttest_ind([41, 45, 50, 43, 39], [40, 42], equal_var=False).confidence_interval()
