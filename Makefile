@@ -94,8 +94,8 @@ $(DIR)/bo/summary.json: $(CONFIG)
 # corner (B, C, E, F high, A, D low) came closest; G searched from there
 #   make standard CONFIG=src/strawcal/configs/table5_corner.toml CAMPAIGN=corner \
 #     MF_ARGS="--budget 500 --factors G"
-# is rejected at standard, 7-8 deg short of the target (the README's "make standard from that
-# corner" has the figures).
+# is rejected at standard, 7-8 deg short of the target (docs/standard_probes.md, "make
+# standard from that corner", has the figures).
 MF_ARGS ?= --budget 700 --factors G
 standard: runs/$(CAMPAIGN)_standard/mfbo/summary.json
 	strawcal report $(if $(CONFIG),--config $(CONFIG)) --name $(CAMPAIGN)_standard

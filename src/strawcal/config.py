@@ -246,7 +246,7 @@ class Fidelity:
     # blow-up is numerical, not physical: a heap that is left out for it leaves the mean short
     # of the heaps that blow up more often. 0 (the default): no second attempt, the run stays
     # unstable. At friction 1.0 on Table 5's corner 14 of 95 standard runs blew up at 0.15, and
-    # 9 of the 10 rerun at 0.1 kept their spheres (README).
+    # 9 of the 10 rerun at 0.1 kept their spheres (docs/standard_probes.md).
     rescue_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
 
     # the fields that say what a run leaves to look at, not what it simulates

@@ -18,9 +18,9 @@ A column that partly stood (two or more silhouette flanks steeper than 70 degree
 ``strawcal.geometric.wall_flanks``: a cohesive lump with a wall beside a slope) has an image
 angle, but that angle averages a wall and a slope, and no repetition of the physical test
 showed one. It is treated as a standing column: listed with its angle, left out of the mean,
-and counted in the cap above. Measured at standard (README, ``make standard`` from Table 5's
-corner): one such lump of 55.27 deg turned eight heaps of 35.25 deg (95 % CI 32.23-38.28,
-rejected) into a "consistent" 37.48 deg (CI 31.73-43.23).
+and counted in the cap above. Measured at standard (docs/standard_probes.md, ``make standard``
+from Table 5's corner): one such lump of 55.27 deg turned eight heaps of 35.25 deg (95 % CI
+32.23-38.28, rejected) into a "consistent" 37.48 deg (CI 31.73-43.23).
 
 >>> v = equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5)
 >>> v.verdict, v.n_ok

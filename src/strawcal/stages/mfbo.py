@@ -31,7 +31,7 @@ The fits and the verification take heaps only: a column that stood has no angle,
 that partly stood (``strawcal.verdict.partly_standing``) keeps its angle in ``history.csv``
 (column ``partly_standing``) but stays out of the model, as out of the verdict's mean. At
 standard one such lump (53.96 deg at G = 0.172, among heaps of 35-46 deg) made G's effect
-look steep (README).
+look steep (docs/standard_probes.md).
 """
 
 from __future__ import annotations
