@@ -29,8 +29,9 @@ each recorded probe's heaps, their mean and 95 % CI beside the target and its to
 ``--compare`` prints the Welch difference of two probes' heaps, the ratio of their sds with
 its F interval and how many heaps each probe needs for a ``--half-width`` interval on that
 difference at their pooled sd; over the seeds that give a heap in both, the paired
-difference and the Pearson r of their angles; and the blow-up counts with Fisher's exact
-test and, over the shared seeds, McNemar's.
+difference and the Pearson r of their angles; the blow-up counts with Fisher's exact
+test and, over the shared seeds, McNemar's; and the finished columns that gave no heap
+(stood or partly stood) with Fisher's exact test.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
 PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
@@ -159,6 +160,7 @@ def main() -> None:
         print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare, a.half_width))
         print(_paired(*(probes[p] for p in a.compare), *a.compare))
         print(_blow_ups(*(probes[p] for p in a.compare), *a.compare))
+        print(_lumps(*(probes[p] for p in a.compare), *a.compare))
     if a.rescue_from:
         try:
             print(_rescued(a.rescue_from, probes, target, tol, a.half_width))
@@ -350,6 +352,11 @@ def _blown(runs: list[dict]) -> int:
     return sum(r["status"] == "unstable" for r in runs)
 
 
+def _no_heap(runs: list[dict]) -> int:
+    """How many of the finished columns gave no heap: they stood or partly stood."""
+    return sum(r["status"] == "standing" or bool(r["partly_standing"]) for r in runs)
+
+
 def _rates(runs: list[dict]) -> str:
     """How often a finished column gave no heap (it stood or partly stood) and a run blew up,
     with Clopper-Pearson 95 % CIs."""
@@ -358,7 +365,7 @@ def _rates(runs: list[dict]) -> str:
     def share(k: int, n: int) -> str:
         ci = stats.binomtest(k, n).proportion_ci(0.95)
         return f"{k} of {n} ({100 * ci.low:.0f}-{100 * ci.high:.0f} %)"
-    no_heap = sum(r["status"] == "standing" or r["partly_standing"] for r in runs)
+    no_heap = _no_heap(runs)
     blown = _blown(runs)
     return (f"no heap (stood or partly stood): {share(no_heap, no_heap + len(heaps_of(runs)))} of the finished "
             f"columns; blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
@@ -432,6 +439,22 @@ def _paired(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
     return text
 
 
+def _fisher_p(k: int, n: int, k_ref: int, n_ref: int) -> float:
+    """Fisher's exact two-sided p of k in n against k_ref in n_ref."""
+    from scipy import stats
+
+    return stats.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue
+
+
+def _lumps(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
+    """The two probes' shares of finished columns that gave no heap (stood or partly stood;
+    a blown-up run is no finished column) and Fisher's exact test of their difference."""
+    k, k_ref = _no_heap(runs), _no_heap(ref)
+    n, n_ref = k + len(heaps_of(runs)), k_ref + len(heaps_of(ref))
+    return (f"{name} against {ref_name}, no heap (stood or partly stood): {k} of {n} finished columns against "
+            f"{k_ref} of {n_ref} (Fisher's exact p = {_fisher_p(k, n, k_ref, n_ref):.2f})")
+
+
 def _blow_ups(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
     """The two probes' shares of blown-up runs and Fisher's exact test of their difference;
     over the seeds run in both, the seeds that blew up in one only and McNemar's exact test
@@ -440,9 +463,8 @@ def _blow_ups(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> st
     from scipy import stats
 
     k, n, k_ref, n_ref = _blown(runs), len(runs), _blown(ref), len(ref)
-    p = stats.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue
     text = (f"{name} against {ref_name}, blown up: {k} of {n} runs against {k_ref} of {n_ref} "
-            f"(Fisher's exact p = {p:.2f})")
+            f"(Fisher's exact p = {_fisher_p(k, n, k_ref, n_ref):.2f})")
     ref_blown = {r["seed"]: _blown([r]) for r in ref}
     shared = [(_blown([r]), ref_blown[r["seed"]]) for r in runs if r["seed"] in ref_blown]
     if shared:

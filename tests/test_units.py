@@ -261,6 +261,10 @@ def test_probe_record_keeps_runs_after_their_folders_are_gone(tmp_path):
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "probe_b"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "probe_a against probe_b: fewer than two heaps on a side" in r.stdout, r.stdout
+    # probe_a's lump and standing column against probe_b's one heap (its profile-only run is no finished column)
+    p = __import__("scipy").stats.fisher_exact([[2, 2], [0, 1]]).pvalue
+    assert ("probe_a against probe_b, no heap (stood or partly stood): 2 of 4 finished columns against 0 of 1 "
+            f"(Fisher's exact p = {p:.2f})") in r.stdout, r.stdout
     r = subprocess.run([sys.executable, str(script), "--record", str(record), "--compare", "probe_a", "probe_a"],
                        capture_output=True, text=True, timeout=300)
     half = __import__("scipy").stats.t.ppf(0.975, 2) * 8 ** 0.5  # Welch df 2, se sqrt(8/2 + 8/2)
