@@ -160,7 +160,7 @@ def main() -> None:
         print(_compared(*(heaps_of(probes[p]) for p in a.compare), *a.compare, a.half_width))
         print(_paired(*(probes[p] for p in a.compare), *a.compare))
         print(_blow_ups(*(probes[p] for p in a.compare), *a.compare))
-        print(_lumps(*(probes[p] for p in a.compare), *a.compare))
+        print(_no_heaps(*(probes[p] for p in a.compare), *a.compare))
     if a.rescue_from:
         try:
             print(_rescued(a.rescue_from, probes, target, tol, a.half_width))
@@ -446,7 +446,7 @@ def _fisher_p(k: int, n: int, k_ref: int, n_ref: int) -> float:
     return stats.fisher_exact([[k, n - k], [k_ref, n_ref - k_ref]]).pvalue
 
 
-def _lumps(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
+def _no_heaps(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
     """The two probes' shares of finished columns that gave no heap (stood or partly stood;
     a blown-up run is no finished column) and Fisher's exact test of their difference."""
     k, k_ref = _no_heap(runs), _no_heap(ref)
