@@ -14,6 +14,7 @@ from strawcal_cli.main import main
 from strawcal.errors import InputError
 from strawcal.lab import analyse, set_toml_value
 from strawcal.materials import PAPER_WHEAT_STRAW, MaterialDB
+from strawcal.verdict import best_attempt
 
 
 def _csv(tmp_path, name, text):
@@ -166,6 +167,10 @@ def test_a_bo_calibration_is_stored_with_its_runs_and_intervals(tmp_path, monkey
     # is a calibration to store
     verdict = bo["verification"]["verdict"]
     assert verdict in ("verified", "consistent"), r.output
+    # of several sets the summary stands by the best, not the last: a set cut short by the end
+    # of the budget once displaced an earlier consistent one, and this test failed on it
+    assert bo["verification"] == best_attempt(bo["attempts"], bo["target_angle_deg"])
+    assert (f"the best of {len(bo['attempts'])} verification sets" in r.output) == (len(bo["attempts"]) > 1)
     r = CliRunner().invoke(main, ["materials", "add", "--from-campaign", str(camp), "--db", db])
     assert r.exit_code == 0, r.output
     (s,) = MaterialDB(db).show("wheat_straw")["parameter_sets"]

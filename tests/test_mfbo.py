@@ -11,6 +11,7 @@ from strawcal.campaign import Evaluator
 from strawcal.config import load_config
 from strawcal.stages.artifacts import out_of_range_sentence
 from strawcal.stages.mfbo import EDGE_RADIUS, CoKriging, mfbo_evaluators, run_mfbo
+from strawcal.verdict import best_attempt
 
 MF = "python:tests.backends:two_fidelity"
 
@@ -39,6 +40,7 @@ def test_mfbo_calibrates_to_the_known_answer_and_verifies_at_the_high_fidelity_o
     assert s.success and s.cost_used <= 2000
     v = s.verification
     assert v["fidelity"] == "standard" and v["verdict"] in ("verified", "consistent")
+    assert v == best_attempt(s.attempts, 42.3, 2.0)
     assert v["ci95_half_width_deg"] <= 2.0 and v["ci95_deg"][0] <= 42.3 + 2 * 2.0
     p = s.parameters
     # the target line at the high fidelity: G = 0.0715 - 0.1 (C - 0.14)
@@ -93,6 +95,7 @@ def test_mfbo_fits_heaps_only_so_partly_standing_lumps_do_not_fake_a_reachable_t
     assert not s.success and s.out_of_range is not None and s.out_of_range["side"] == "above"
     assert s.out_of_range["measured_mean_deg"] < 38.0  # the heaps' mean, not the lumps'
     assert all(a["verdict"] != "verified" for a in s.attempts)
+    assert s.verification == best_attempt(s.attempts, 42.3, 2.0)  # the best set, not the last
 
 
 def test_mfbo_evaluators_keep_the_campaigns_settings_and_fill_each_run_its_own(tmp_path):

@@ -353,6 +353,41 @@ def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: f
     return float((stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se)
 
 
+def best_attempt(attempts: Sequence[Mapping], target: float,
+                 half_width_goal_deg: float | None = None) -> Mapping | None:
+    """The verification a search stands by when it made several: the best verdict (with
+    ``half_width_goal_deg``, first those whose 95 % CI half-width meets it), then the most
+    heaps, then the mean nearest the target. A set cut short by the end of the budget does
+    not displace an earlier, fuller one; every attempt stays in the summary.
+
+    >>> a = [{"verdict": "consistent", "n_ok": 3, "mean_angle_deg": 42.7},
+    ...      {"verdict": "rejected", "n_ok": 4, "mean_angle_deg": 43.1},
+    ...      {"verdict": "rejected", "n_ok": 1, "mean_angle_deg": 38.5}]
+    >>> best_attempt(a, 42.3)["mean_angle_deg"], best_attempt(a[1:], 42.3)["mean_angle_deg"]
+    (42.7, 43.1)
+    """
+    def key(a: Mapping) -> tuple:
+        width = a.get("ci95_half_width_deg")
+        short = half_width_goal_deg is not None and not (width is not None and width <= half_width_goal_deg)
+        mean = a.get("mean_angle_deg")
+        return (short, VERDICTS.index(a["verdict"]), -int(a.get("n_ok") or 0),
+                abs(mean - target) if mean is not None else math.inf)
+    return min(attempts, key=key) if attempts else None
+
+
+def attempts_text(attempts: Sequence[Mapping], chosen: Mapping | None) -> str:
+    """Which of several verification sets a summary stands by, or "" for one set.
+
+    >>> a = [{"iteration": 1, "verdict": "consistent", "n_ok": 3}, {"iteration": 4, "verdict": "rejected", "n_ok": 1}]
+    >>> attempts_text(a, a[0])
+    'the best of 2 verification sets, from iteration 1 (their verdicts in order: consistent, rejected; all in summary.json)'
+    """
+    if len(attempts) < 2 or chosen is None:
+        return ""
+    return (f"the best of {len(attempts)} verification sets, from iteration {chosen['iteration']} (their verdicts "
+            f"in order: {', '.join(a['verdict'] for a in attempts)}; all in summary.json)")
+
+
 def set_label(verdict: str) -> str:
     """What a verification makes of its parameter set: a calibration when the target is inside
     its interval (verified or consistent), else a candidate only.

@@ -19,7 +19,10 @@ The classical chain spends about 44 simulations. Here:
    verification seeds, at most ``campaign.bo_max_verify`` and the budget left; the end of
    the budget is kept for one such set), run one batch at a time and stopped early once
    the mean is clearly off; a ``verified`` verdict (the 90 % CI of mean - target inside
-   +-tol) stops the search. When the noise makes the tolerance unresolvable by the largest
+   +-tol) stops the search, and after a first set, one the budget left cannot fill to the
+   config's verification seeds is not started. Of several sets the summary stands by the best
+   (``strawcal.verdict.best_attempt``: verdict, then heaps, then the mean nearest the target)
+   and lists them all. When the noise makes the tolerance unresolvable by the largest
    set, the search says so and what that set resolves, and every verification reports its
    verdict and 95 % interval;
 5. otherwise a batch (as many points as workers) is run: the surface point closest to the
@@ -51,6 +54,7 @@ from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
 from ..verdict import (
     Target,
+    best_attempt,
     heap_angles,
     require_positive,
     resolvable_deg,
@@ -141,7 +145,6 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
 
     init = qmc.scale(qmc.LatinHypercube(k, seed=rng_seed).random(n_init), -1, 1)
     simulate(np.vstack([init, init[:1]]), "initial", 0)
-    verified: dict[str, Any] | None = None
     attempts: list[dict[str, Any]] = []
     warned = False  # the noise makes the tolerance unresolvable (said once)
     iteration = 0
@@ -188,6 +191,12 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         reserve = cand is not None and left < n_final + batch
         if (confident or reserve) and left >= 1:
             n_v = min(design["seeds_needed"], max_verify, left)  # seeds_needed >= verification_seeds
+            if attempts and n_v < min(config.campaign.verification_seeds, max_verify):
+                # what is left cannot make a set the size of the smallest verification: a
+                # seed or two would only give a verdict with no interval worth the name
+                log(f"  {left} simulations left, fewer than a verification set "
+                    f"({config.campaign.verification_seeds}); the search stops")
+                break
             vseeds = [seed + 100_000 + len(history) + i for i in range(n_v)]
             # in chunks of one batch: stop early once the mean is clearly off the target
             res = []
@@ -213,7 +222,6 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                            "predicted_angle_deg": float(mu_c[0]), "p_within_tolerance": p_in,
                            "within_tolerance": abs(mean - target) <= tol,
                            "why": "GP confident" if confident else "budget reserve (GP not confident)"}
-                verified = attempt
                 attempts.append(attempt)
                 log(f"  verification {iteration}: {v.sentence()}")
                 if v.verdict == "verified":
@@ -241,6 +249,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
             cands = np.delete(cands, j, axis=0)
         simulate(np.array(chosen), "explore", iteration)
 
+    best = best_attempt(attempts, target)
     h = pd.DataFrame(history)
     # history.csv is already current: simulate() rewrites it after every batch
     ok = heap_mask(h).to_numpy()
@@ -268,31 +277,31 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                           + (", ".join(sorted(measured)) if measured else "none (so: closest to the centre)"))
         _pairs_plot(fam_df, out_dir / "target_surface.png", target)
     _history_plot(h, target, tol, out_dir / "history.png", attempts)
-    success = bool(verified and verified["verdict"] == "verified")
+    success = bool(best and best["verdict"] == "verified")
     profs, intervals = {}, {}
-    if verified:
+    if best:
         def gp_natural(X):
             return latent_predict(gp, space.to_coded(X))[0]
-        x_opt = [verified["parameters"][n] for n in space.names]
+        x_opt = [best["parameters"][n] for n in space.names]
         profs = profiles(gp_natural, [f.low for f in space.factors], [f.high for f in space.factors],
                          x_opt, space.names)
-        if verified.get("ci95_deg"):
-            half = 0.5 * (verified["ci95_deg"][1] - verified["ci95_deg"][0])
-            intervals = parameter_intervals(profs, verified["parameters"], target, half)
+        if best.get("ci95_deg"):
+            half = 0.5 * (best["ci95_deg"][1] - best["ci95_deg"][0])
+            intervals = parameter_intervals(profs, best["parameters"], target, half)
     summary = BOSummary(
         factors=space.codes, target_angle_deg=target, tolerance_deg=tol,
         tolerance_percent=tolerance_percent, budget=budget, batch=batch,
         simulations_used=int(len(h)), n_failed=int((~ok).sum()), success=success,
-        verification=verified, parameters=verified["parameters"] if verified else None,
+        verification=best, parameters=best["parameters"] if best else None,
         noise={"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
                "replicate_df": rep_df},
         verification_design=verification_design(noise_sd(gp), tol, max_verify,
                                                 config.campaign.verification_seeds, config.target()),
         attempts=attempts, identifiability=ident,
         ranges={f.code: [f.low, f.high] for f in space.factors},
-        optimum=Optimum(model="gp", reachable=True, parameters=verified["parameters"],
-                        predicted_angle_deg=verified["predicted_angle_deg"],
-                        rule=ident.get("rule", ""), details={"profiles": profs}) if verified else None,
+        optimum=Optimum(model="gp", reachable=True, parameters=best["parameters"],
+                        predicted_angle_deg=best["predicted_angle_deg"],
+                        rule=ident.get("rule", ""), details={"profiles": profs}) if best else None,
         parameter_intervals=intervals)
     write_contact_sheet(out_dir, history, "BO: the final piles")
     summary.write(out_dir)
@@ -309,7 +318,7 @@ def _history_plot(h: pd.DataFrame, target: float, tol: float, path: Path,
     for i, a in enumerate(attempts):  # each verification's mean and 95 % interval, over its runs
         d = h[(h["kind"] == "verify") & (h["iteration"] == a["iteration"])]
         x0, x1 = float(d["simulation"].min()), float(d["simulation"].max())
-        ax.hlines(a["mean_angle_deg"], x0, x1, colors="k", label="verified mean, 95 % CI" if i == 0 else None)
+        ax.hlines(a["mean_angle_deg"], x0, x1, colors="k", label="verification mean, 95 % CI" if i == 0 else None)
         if a.get("ci95_deg"):
             ax.fill_between([x0, x1], *a["ci95_deg"], color="k", alpha=0.12)
     ax.set_xlabel("simulation")

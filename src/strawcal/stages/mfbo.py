@@ -16,7 +16,8 @@ Loop, with the budget in cost units (one run costs its fidelity's cost):
    half-width, it is verified at the high fidelity only, with as many fresh seeds as the
    noise needs for a 95 % CI half-width of ``ci_half_width_deg`` (``seeds_for_half_width``).
    A verdict of verified or consistent (``strawcal.verdict``) at that width ends the search;
-   the runs join the data;
+   the runs join the data. Of several sets the summary stands by the best
+   (``strawcal.verdict.best_attempt``, those at the goal's width first) and lists them all;
 3. otherwise a batch: the straddle points 1.96 sd - |mu - target| of the high-fidelity
    posterior (spread apart), each at the fidelity whose share of the predictive variance
    per unit cost is larger: rho^2 var_low / cost_low against var_delta / cost_high. Once the
@@ -52,6 +53,7 @@ from ..errors import AnalysisError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
 from ..verdict import (
+    best_attempt,
     ci95_half_width,
     heap_angles,
     require_positive,
@@ -227,7 +229,6 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     if low != high:
         simulate(init, low, "initial", 0)
     simulate(init[:3] if low != high else init, high, "initial", 0)
-    verification: dict[str, Any] | None = None
     out_of_range: dict[str, Any] | None = None
     attempts: list[dict[str, Any]] = []
     iteration, predict, sigma_h, rho = 0, None, None, 1.0
@@ -292,17 +293,17 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
             angles = np.array(heap_angles(res))
             v = verdict_of_runs(res, config.target(), tol)
             width = _half_width(angles)
-            verification = {"iteration": iteration, "fidelity": high, "coded": cand.tolist(),
-                            "parameters": dict(zip(space.names, map(float, space.to_natural(cand[None, :])[0]),
-                                                   strict=True)),
-                            "predicted_angle_deg": float(predict(cand[None, :])[0][0]),
-                            "verdict": v.verdict, "mean_angle_deg": v.mean_angle_deg,
-                            "sd_angle_deg": v.sd_angle_deg, "n_ok": v.n_ok, "n_standing": v.n_standing,
-                            "n_partly_standing": v.n_partly_standing,
-                            "ci95_deg": v.ci95_deg,
-                            "ci95_half_width_deg": width, "tolerance_deg": tol, "equivalence": v.to_json(),
-                            "why": "confident" if confident else "budget reserve"}
-            attempts.append(verification)
+            attempt = {"iteration": iteration, "fidelity": high, "coded": cand.tolist(),
+                       "parameters": dict(zip(space.names, map(float, space.to_natural(cand[None, :])[0]),
+                                              strict=True)),
+                       "predicted_angle_deg": float(predict(cand[None, :])[0][0]),
+                       "verdict": v.verdict, "mean_angle_deg": v.mean_angle_deg,
+                       "sd_angle_deg": v.sd_angle_deg, "n_ok": v.n_ok, "n_standing": v.n_standing,
+                       "n_partly_standing": v.n_partly_standing,
+                       "ci95_deg": v.ci95_deg,
+                       "ci95_half_width_deg": width, "tolerance_deg": tol, "equivalence": v.to_json(),
+                       "why": "confident" if confident else "budget reserve"}
+            attempts.append(attempt)
             log(f"  verification {iteration} at {high}: {v.sentence()} (half-width {width:.2f} deg)")
             if v.verdict in ("verified", "consistent") and width <= ci_half_width_deg:
                 break
@@ -335,6 +336,8 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     h = pd.DataFrame(history)
     per = {f: {"simulations": int((h["fidelity"] == f).sum()), "cost": float(h.loc[h["fidelity"] == f, "cost"].sum())}
            for f in names}
+    # the set the search stands by: a later set cut short by the budget does not displace a fuller one
+    verification = best_attempt(attempts, target, ci_half_width_deg)
     intervals, profs = {}, {}
     if verification and verification["ci95_deg"]:
         def pred_nat(X, p=predict):
