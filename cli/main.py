@@ -744,8 +744,8 @@ def calibrate(opts):
     if v and v.get("equivalence"):
         from strawcal.verdict import Verdict, attempts_text
         click.echo(Verdict.from_json(v["equivalence"]).sentence())
-        if attempts_text(s.attempts, v):
-            click.echo(f"  {attempts_text(s.attempts, v)}")
+        if text := attempts_text(s.attempts, v):
+            click.echo(f"  {text}")
     state = "verified" if s.success else "NOT verified within tolerance"
     click.echo(f"{state} after {s.simulations_used} simulations: "
                + (f"{v['mean_angle_deg']:.2f} +- {v['sd_angle_deg']:.2f} deg (n = {v.get('n_ok', v['n'])}"
@@ -813,8 +813,8 @@ def _calibrate_mfbo(opts):
     v = s.verification
     if v:
         click.echo(Verdict.from_json(v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} deg)")
-        if attempts_text(s.attempts, v):
-            click.echo(f"  {attempts_text(s.attempts, v)}")
+        if text := attempts_text(s.attempts, v):
+            click.echo(f"  {text}")
         _echo_intervals(v["verdict"], s.parameter_intervals, cfg)
     if s.out_of_range:
         click.echo("Stopped: " + out_of_range_sentence(s.out_of_range, s.target_angle_deg, s.fidelities[-1]))

@@ -285,8 +285,8 @@ def _bo(sec: Section, s: BOSummary) -> None:
     rep = s.noise["replicate_pooled_sd_deg"]
     if s.verification and s.verification.get("equivalence"):
         sec.key(Verdict.from_json(s.verification["equivalence"]).sentence() + ".")
-        if attempts_text(s.attempts, s.verification):
-            sec.p(attempts_text(s.attempts, s.verification).capitalize() + ".")
+        if text := attempts_text(s.attempts, s.verification):
+            sec.p(text.capitalize() + ".")
     sec.p(f"{s.simulations_used} simulations (budget {s.budget}), "
             f"{'verified' if s.success else 'NOT verified'} within {s.tolerance_deg:.3f} deg. Noise: GP "
             f"{s.noise['gp_white_noise_sd_deg']:.3f} deg, replicates "
@@ -328,8 +328,8 @@ def _mfbo(sec: Section, s: MFBOSummary, config: Config) -> None:
     if v:
         sec.key(Verdict.from_json(v["equivalence"]).sentence() + f" (95 % CI half-width {v['ci95_half_width_deg']:.2f} "
                 f"deg; the goal was {s.ci_half_width_goal_deg:g}).")
-        if attempts_text(s.attempts, v):
-            sec.p(attempts_text(s.attempts, v).capitalize() + ".")
+        if text := attempts_text(s.attempts, v):
+            sec.p(text.capitalize() + ".")
     sec.p(f"Fidelities {' -> '.join(s.fidelities)} (verification at {s.fidelities[-1]} only), costs "
           + ", ".join(f"{f} {c:g}" for f, c in s.costs.items()) + f" per run; cost used {s.cost_used:g} of "
           f"{s.budget:g}: " + ", ".join(f"{f} {d['simulations']} runs" for f, d in s.per_fidelity.items())
