@@ -452,8 +452,8 @@ def run_pb_cmd(opts):
                f"levels: {s.coding}. Outputs in {out}/")
     if s.curvature:
         click.echo(f"curvature (centre points): F = {s.curvature['F']:.2f}, p = {s.curvature['p']:.4f}")
-    if _replication_line(s.replication):
-        click.echo(_replication_line(s.replication))
+    if line := _replication_line(s.replication):
+        click.echo(line)
     _report_dropped(s)
 
 
@@ -537,8 +537,8 @@ def ccd(opts):
                    + f" -> {o.predicted_angle_deg:.2f} deg")
     else:
         log(o.message)
-    if _replication_line(s.replication):
-        click.echo(_replication_line(s.replication))
+    if line := _replication_line(s.replication):
+        click.echo(line)
     click.echo(f"Outputs in {out}/")
     _report_dropped(s)
 
