@@ -219,6 +219,10 @@ CASES = [
      "rescue_timestep_rayleigh_fraction = 0.15 must be 0 (no rescue) or from 0.01 up to below "
      "timestep_rayleigh_fraction = 0.15"),
     (["config", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.001"], 2, "Lower it, or set 0"),
+    (["config", "--set", "fidelity.standard.fill_timestep_rayleigh_fraction=0.1"], 2,
+     "fill_timestep_rayleigh_fraction = 0.1 must be 0 (the run's step throughout) or from "
+     "timestep_rayleigh_fraction = 0.15 up to 0.4"),
+    (["config", "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.5"], 2, "fill_timestep_rayleigh_fraction"),
     (["status", "--watch", "5", "--json"], 2, "--watch and --json do not mix"),
     (["status", "--watch", "0"], 2, "Invalid value for '--watch'"),
     (["lab", "{d}/fr.csv", "--into", "{d}/missing.toml"], 2, "no such config file"),

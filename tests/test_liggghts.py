@@ -98,6 +98,29 @@ def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_pa
     assert not (out / "blown_up" / "final.dump").exists() and (out / "blown_up" / "attempt.json").is_file()
 
 
+def test_the_fill_steps_at_its_own_timestep_and_the_rest_at_the_runs(liggghts, tmp_path):
+    # the fill at 0.35 of the Rayleigh time, the rest at tiny's 0.2: the deck switches after
+    # the settled fill and carries the step counter on, so that step x timestep stays the time
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
+                                  "--set", 'material.straw.density_mode="particle"',
+                                  "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.35"])
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
+    dt, dt_fill = res["timestep_s"], res["fill_timestep_s"]
+    assert dt_fill == pytest.approx(1.75 * dt, rel=1e-9) and 5 < res["angle_deg"] < 85
+    steps = [float(line.split()[1]) for line in (out / "in.repose").read_text().splitlines()
+             if line.startswith("timestep ")]
+    assert steps == pytest.approx([dt_fill, dt], rel=1e-6)
+    settled, filled, done = (int(res["phases"][k]["step"]) for k in ("settled", "filled", "done"))
+    # after the switch the strike-off settles for one check interval (0.01 s at tiny)
+    assert filled - round(settled * dt_fill / dt) == round(0.01 / dt)
+    assert res["simulated_time_s"] == pytest.approx(done * dt) and done > filled
+    assert res["inputs"]["fidelity"]["fill_timestep_rayleigh_fraction"] == 0.35
+    # the progress lines count the fill's steps at its own step
+    assert "settled (rms velocity" in r.output and f"at step {settled}, {settled * dt_fill:.3f} s simulated" in r.output
+
+
 def test_curved_straws_run_on_real_liggghts(liggghts, tmp_path):
     """A bent straw is a template LIGGGHTS accepts: its file holds the arc, and the run ends
     with a measured pile and records the curvature it ran with."""

@@ -285,6 +285,15 @@ def test_a_blown_up_run_is_run_again_at_the_rescue_timestep_and_both_are_kept(fa
     assert res["inputs"]["fidelity"]["rescue_timestep_rayleigh_fraction"] == 0.1
 
 
+def test_the_rescue_reruns_the_fill_at_its_step_too(fake_liggghts, tmp_path):
+    # a fill at its own, longer step (the first attempt's deck steps twice) is rerun at the rescue's
+    fake_liggghts(_blow_up_then(tmp_path, "true"))
+    _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.1",
+              "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.3")
+    fill, first, rescue = (float(line.split()[1]) for line in (tmp_path / "steps.txt").read_text().splitlines())
+    assert fill == pytest.approx(1.5 * first, rel=1e-3) and rescue == pytest.approx(first / 2, rel=1e-3)
+
+
 def test_a_run_that_blows_up_at_both_timesteps_is_unstable_and_says_so(fake_liggghts, tmp_path):
     fake_liggghts(_blow_up_then(tmp_path, "true"))
     r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.05")

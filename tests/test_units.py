@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from strawcal.config import load_config
-from strawcal.deck import RunSpec, run_id_for
+from strawcal.deck import RunSpec, deck_context, render_deck, run_id_for
 from strawcal.dump import Snapshot
 from strawcal.geometric import PileShape, is_standing
 from strawcal.render import measure_views, silhouette
@@ -113,6 +113,16 @@ def test_no_rescue_hashes_as_before_the_option_and_a_rescue_hashes_its_own(confi
     rescued = load_config(overrides={"fidelity.standard.rescue_timestep_rayleigh_fraction": 0.1})
     assert rescued.fidelity("standard").physics()["rescue_timestep_rayleigh_fraction"] == 0.1
     assert run_id_for(rescued, spec, "v") != run_id_for(config, spec, "v")
+    # so is the fill's own step: off, not hashed; on, its own id and its own deck
+    assert "fill_timestep_rayleigh_fraction" not in config.fidelity("standard").physics()
+    split = load_config(overrides={"fidelity.standard.fill_timestep_rayleigh_fraction": 0.25})
+    assert run_id_for(split, spec, "v") != run_id_for(config, spec, "v")
+    ctx, plain = deck_context(split, spec, "x")[0], deck_context(config, spec, "x")[0]
+    assert ctx["timestep"] == plain["timestep"] and ctx["fill_timestep"] == pytest.approx(ctx["timestep"] * 0.25 / 0.15)
+    assert "reset_timestep" in render_deck(ctx) and "reset_timestep" not in render_deck(plain)
+    # a shared packing's lift run fills nothing: one step throughout
+    lift = deck_context(split, RunSpec({}, 3, "standard", "lift", "p1"), "x")[0]
+    assert lift["fill_timestep"] == lift["timestep"] and "reset_timestep" not in render_deck(lift)
 
 
 @pytest.mark.parametrize("final,filled,wall,standing", [

@@ -248,6 +248,13 @@ class Fidelity:
     # unstable. At friction 1.0 on Table 5's corner 14 of 95 standard runs blew up at 0.15, and
     # 9 of the 10 rerun at 0.1 kept their spheres (docs/standard_probes.md).
     rescue_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
+    # The fill's own step: a run fills and settles its column at this fraction of the Rayleigh
+    # time, then steps on at timestep_rayleigh_fraction through the strike-off, the lift and
+    # the collapse, where the friction corner's blow-ups were measured. At standard the fill
+    # takes about 55 % of a run's steps and 60 % of its wall (README, "Fidelity profiles").
+    # 0 (the default): the run's step throughout. The fill-only runs of the density match and the shared packings fill
+    # the same way, so that what they weigh is what a run fills.
+    fill_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
 
     # the fields that say what a run leaves to look at, not what it simulates
     OUTPUT_FIELDS = ("vtk", "movie", "frame_interval_s")
@@ -258,7 +265,8 @@ class Fidelity:
         its id."""
         return {k: v for k, v in dataclasses.asdict(self).items()
                 if k not in self.OUTPUT_FIELDS
-                and not (k in ("rest_checkpoints_s", "rescue_timestep_rayleigh_fraction") and not v)}
+                and not (k in ("rest_checkpoints_s", "rescue_timestep_rayleigh_fraction",
+                               "fill_timestep_rayleigh_fraction") and not v)}
 
     @property
     def effective_cohesion_scale(self) -> float:
@@ -518,6 +526,12 @@ def parse_config(data: dict[str, Any], source: str = "<dict>") -> Config:
                               f"(no rescue) or from 0.01 up to below timestep_rayleigh_fraction = "
                               f"{fid.timestep_rayleigh_fraction:g}: the rescue reruns a blown-up run at a "
                               "smaller timestep. Lower it, or set 0.")
+        fill = fid.fill_timestep_rayleigh_fraction
+        if fill and not fid.timestep_rayleigh_fraction <= fill <= 0.4:
+            raise ConfigError(f"fidelity.{name}: fill_timestep_rayleigh_fraction = {fill:g} must be 0 "
+                              f"(the run's step throughout) or from timestep_rayleigh_fraction = "
+                              f"{fid.timestep_rayleigh_fraction:g} up to 0.4: it lets the fill step "
+                              "longer than the lift and the collapse. Raise it, or set 0.")
         fidelities[name] = fid
 
     space, measured = _parse_space(data.get("parameters"))

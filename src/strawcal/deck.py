@@ -175,7 +175,12 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
     t_r = rayleigh_time(r, config.straw.density_kg_m3, config.straw.shear_modulus_pa,
                         config.straw.poisson_ratio)
     dt = fid.timestep_rayleigh_fraction * t_r
+    # a shared packing's lift run fills nothing: it steps at dt throughout
+    dt_fill = (fid.fill_timestep_rayleigh_fraction or fid.timestep_rayleigh_fraction) * t_r
+    if spec.phase == "lift":
+        dt_fill = dt
     check_steps = max(1, round(fid.check_interval_s / dt))
+    fill_check_steps = max(1, round(fid.check_interval_s / dt_fill))
     clearance = 5 * r
     lift_dist = height_cyl + clearance
     straw_e = config.straw.youngs_modulus_pa
@@ -212,6 +217,7 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
         "rolling_model": config.contact.rolling_friction_model,
         "tangential_reduce": "on" if config.contact.tangential_reduce else "off",
         "timestep": dt,
+        "fill_timestep": dt_fill,
         "rayleigh_time": t_r,
         "radius": r,
         "templates": [{"seed": s, "n_spheres": t.n_spheres, "file": f"straw_{t.name}.multisphere",
@@ -226,7 +232,8 @@ def deck_context(config: Config, spec: RunSpec, run_id: str) -> tuple[dict[str, 
         "fill_volume_fraction": fid.fill_volume_fraction,
         "strike_z": height_cyl,
         "check_steps": check_steps,
-        "settle_checks": max(1, round(fid.settle_max_s / (check_steps * dt))),
+        "fill_check_steps": fill_check_steps,
+        "settle_checks": max(1, round(fid.settle_max_s / (fill_check_steps * dt_fill))),
         "settle_vrms": fid.rest_vrms_m_s,
         "lift_speed": config.apparatus.lift_speed_m_s,
         "lift_steps": max(1, math.ceil(lift_dist / config.apparatus.lift_speed_m_s / dt)),

@@ -58,6 +58,7 @@ class RunResult:
     n_particles: int | None = None
     simulated_time_s: float | None = None
     timestep_s: float | None = None  # the deck's timestep (it follows the particle density)
+    fill_timestep_s: float | None = None  # the fill's (timestep_s unless the fidelity sets its own)
     wall_time_s: float | None = None
     log_path: str = ""
     run_dir: str = ""
@@ -181,15 +182,20 @@ def _said(key: str, value: str) -> str:
         return f"rms velocity {value}"
 
 
-def progress_lines(log, timestep_s: float, run_dir: Path, checkpoints: bool = False):
+def progress_lines(log, timestep_s: float, run_dir: Path, checkpoints: bool = False,
+                   fill_timestep_s: float | None = None):
     """A `Progress` callback for ``run_liggghts`` that writes one line per phase and
     heartbeat to ``log``: wall seconds, the step and the simulated time, what comes next
-    (``checkpoints``: the deck rests on after its pile to ``rest_checkpoints_s``)."""
+    (``checkpoints``: the deck rests on after its pile to ``rest_checkpoints_s``). Up to the
+    settled fill the steps are ``fill_timestep_s`` long where that is given (the deck carries
+    the step counter on at the run's step after it)."""
     state: dict[str, str | None] = {"phase": None}
     following = {**_NEXT, "rest": "resting on to the checkpoints"} if checkpoints else _NEXT
 
     def show(p: Progress) -> None:
-        at = (f"step {p.step}, {p.step * timestep_s:.3f} s simulated, {p.atoms} spheres"
+        filling = state["phase"] is None or p.phase == "settled"
+        dt = fill_timestep_s if filling and fill_timestep_s else timestep_s
+        at = (f"step {p.step}, {p.step * dt:.3f} s simulated, {p.atoms} spheres"
               if p.step is not None else "starting")
         if p.phase is None:
             log(f"  [{p.wall_s:5.0f} s] {at}: {following.get(state['phase'], 'resting on')}")
@@ -247,8 +253,9 @@ def _rescue(config: Config, blown: RunResult, spec: RunSpec, out: Path, log, att
              "log_path": str(kept / LOG_NAME), "record": str(kept / ATTEMPT_NAME)}
     atomic_write_json(kept / ATTEMPT_NAME, {**blown.to_json(), "reason": first["reason"],
                                             "log_path": first["log_path"], "run_dir": str(kept)})
+    # the whole rerun at the rescue's step, the fill's too: the density match's fill blew up too
     smaller = dataclasses.replace(fid, timestep_rayleigh_fraction=fid.rescue_timestep_rayleigh_fraction,
-                                  rescue_timestep_rayleigh_fraction=0.0)
+                                  rescue_timestep_rayleigh_fraction=0.0, fill_timestep_rayleigh_fraction=0.0)
     if log is not None:
         log(f"  the run blew up at {fid.timestep_rayleigh_fraction:g} of the Rayleigh time (kept in {kept});"
             f" once more at {smaller.timestep_rayleigh_fraction:g}")
@@ -294,7 +301,8 @@ def _attempt(config: Config, spec: RunSpec, run_id: str, version: str, out: Path
     try:
         outcome = run_liggghts(out, DECK_NAME, fid.timeout_s, executable,
                                None if log is None else progress_lines(log, ctx["timestep"], out,
-                                                                       bool(ctx["rest_checkpoints"])))
+                                                                       bool(ctx["rest_checkpoints"]),
+                                                                       ctx["fill_timestep"]))
     except BaseException:
         # interrupted: leave the folder recognisably unfinished (no result.json)
         raise
@@ -303,6 +311,7 @@ def _attempt(config: Config, spec: RunSpec, run_id: str, version: str, out: Path
     result.log_path = outcome.log_path
     result.phases = outcome.phases
     result.timestep_s = ctx["timestep"]
+    result.fill_timestep_s = ctx["fill_timestep"]
     last = next((outcome.phases[k] for k in ("done", *(f"checkpoint{cp['index']}" for cp in
                                                        reversed(ctx["rest_checkpoints"])), "rest")
                  if k in outcome.phases), None)  # the last phase it reached
