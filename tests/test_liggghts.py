@@ -68,6 +68,28 @@ def test_the_blow_up_watch_reads_the_real_log_while_liggghts_writes_it(liggghts,
     assert res["angle_deg"] is None and not (out / "final.dump").exists()
 
 
+def test_the_watch_sees_the_lift_while_it_runs(liggghts, tmp_path, monkeypatch):
+    # the lift is one long `run`: the deck flushes each thermo line (thermo_modify flush), so
+    # the watch reads steps past the fill before the lift has ended, where blow-ups come
+    from strawcal import runner
+    seen, poll = [], runner._LogWatch.poll
+
+    def recorded(self):
+        blown = poll(self)
+        seen.append((self.phase, self.ledger.step))
+        return blown
+
+    monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.05)
+    monkeypatch.setattr(runner._LogWatch, "poll", recorded)
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
+                                  "--set", 'material.straw.density_mode="particle"'])
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
+    filled, lifted = (int(res["phases"][k]["step"]) for k in ("filled", "lifted"))
+    assert any(step is not None and filled < step < lifted for _, step in seen), (filled, lifted, seen)
+
+
 def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_path, monkeypatch):
     # the first real run is taken for a blow-up (as above) and stopped in its fill; the rescue
     # runs the same deck again at the smaller timestep to a heap, the first attempt kept beside it

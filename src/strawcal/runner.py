@@ -323,7 +323,9 @@ class Progress:
 
 
 class _LogWatch:
-    """Follows the log LIGGGHTS writes (it flushes the file at the end of each ``run``),
+    """Follows the log LIGGGHTS writes (the deck flushes it at each thermo line, so that the
+    long runs of the lift and the collapse are watched too; LIGGGHTS alone flushes at the end
+    of each ``run``),
     counts its lost spheres, so that a blown-up run is stopped there instead of resting on
     with a few hundred spheres to the end of the deck, and tells ``progress`` of each phase
     line and, every `HEARTBEAT_S` without one, of the last step reached."""
