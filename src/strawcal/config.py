@@ -252,8 +252,8 @@ class Fidelity:
     # time, then steps on at timestep_rayleigh_fraction through the strike-off, the lift and
     # the collapse, where the friction corner's blow-ups were measured. At standard the fill
     # takes about 55 % of a run's steps and 60 % of its wall (README, "Fidelity profiles").
-    # 0 (the default): the run's step throughout. The fill-only runs of the density match and the shared packings fill
-    # the same way, so that what they weigh is what a run fills.
+    # 0 (the default): the run's step throughout. The fill-only runs of the density match and
+    # the shared packings fill the same way, so that what they weigh is what a run fills.
     fill_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
 
     # the fields that say what a run leaves to look at, not what it simulates
