@@ -13,6 +13,15 @@ from strawcal.runner import run_liggghts
 pytestmark = pytest.mark.liggghts
 
 
+def _tiny_seed7(out: Path, *sets: str):
+    """`strawcal simulate` at tiny, seed 7, no views, with the particle density as given (no
+    density match) and ``sets`` on top: the CLI's result and the run's result.json."""
+    args = ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
+            "--set", 'material.straw.density_mode="particle"']
+    r = CliRunner().invoke(main, [*args, *(x for s in sets for x in ("--set", s))])
+    return r, json.loads((out / "result.json").read_text())
+
+
 def test_tiny_simulation_gives_an_angle(liggghts, tmp_path):
     out = tmp_path / "tiny"
     r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7",
@@ -82,9 +91,7 @@ def test_the_watch_sees_the_lift_while_it_runs(liggghts, tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.05)
     monkeypatch.setattr(runner._LogWatch, "poll", recorded)
     out = tmp_path / "run"
-    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
-                                  "--set", 'material.straw.density_mode="particle"'])
-    res = json.loads((out / "result.json").read_text())
+    r, res = _tiny_seed7(out)
     assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
     filled, lifted = (int(res["phases"][k]["step"]) for k in ("filled", "lifted"))
     assert any(step is not None and filled < step < lifted for _, step in seen), (filled, lifted, seen)
@@ -104,10 +111,7 @@ def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_pa
     monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.2)
     monkeypatch.setattr(simulate, "run_liggghts", run_counted)
     out = tmp_path / "run"
-    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
-                                  "--set", 'material.straw.density_mode="particle"',
-                                  "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.15"])
-    res = json.loads((out / "result.json").read_text())
+    r, res = _tiny_seed7(out, "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.15")
     assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
     assert len(runs) == 2 and 5 < res["angle_deg"] < 85 and "once more at 0.15" in r.output
     blown = res["rescue"]["blown_up"]
@@ -124,10 +128,7 @@ def test_the_fill_steps_at_its_own_timestep_and_the_rest_at_the_runs(liggghts, t
     # the fill at 0.35 of the Rayleigh time, the rest at tiny's 0.2: the deck switches after
     # the settled fill and carries the step counter on, so that step x timestep stays the time
     out = tmp_path / "run"
-    r = CliRunner().invoke(main, ["simulate", "--fidelity", "tiny", "--seed", "7", "--no-views", "--out", str(out),
-                                  "--set", 'material.straw.density_mode="particle"',
-                                  "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.35"])
-    res = json.loads((out / "result.json").read_text())
+    r, res = _tiny_seed7(out, "fidelity.tiny.fill_timestep_rayleigh_fraction=0.35")
     assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
     dt, dt_fill = res["timestep_s"], res["fill_timestep_s"]
     assert dt_fill == pytest.approx(1.75 * dt, rel=1e-9) and 5 < res["angle_deg"] < 85
