@@ -251,7 +251,7 @@ class Fidelity:
     # The fill's own step: a run fills and settles its column at this fraction of the Rayleigh
     # time, then steps on at timestep_rayleigh_fraction through the strike-off, the lift and
     # the collapse, where the friction corner's blow-ups were measured. At standard the fill
-    # takes about 55 % of a run's steps and 60 % of its wall (README, "Fidelity profiles").
+    # takes about half a run's steps and its loop time (benchmarks/fill_share.py; README).
     # 0 (the default): the run's step throughout. The fill-only runs of the density match and
     # the shared packings fill the same way, so that what they weigh is what a run fills.
     fill_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))

@@ -1,0 +1,60 @@
+"""How much of a run the fill takes: steps and LIGGGHTS loop time up to the settled fill.
+
+    python benchmarks/fill_share.py runs/probe_standard_corner_mu13_g012_dt010
+
+For each run folder below the given ones (a ``log.liggghts`` with a ``STRAWCAL
+phase=settled`` line), it sums the "Loop time of T on 1 procs for N steps" lines before the
+settled fill and over the whole log, and prints the fill's share of the steps and of the loop
+time per run and over all runs. The loop time leaves out LIGGGHTS' start, the dumps and the
+measurement, so it is a floor on a run's wall. This is the figure behind the fill step of
+``fidelity.NAME.fill_timestep_rayleigh_fraction`` (README, "Fidelity profiles").
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps")
+
+
+def shares(log: Path) -> tuple[float, int, float, int] | None:
+    """(fill loop seconds, fill steps, total loop seconds, total steps), or None without a
+    settled fill."""
+    fill = None
+    t = n = 0
+    for line in log.read_text(errors="replace").splitlines():
+        if m := LOOP.search(line):
+            t, n = t + float(m.group(1)), n + int(m.group(2))
+        elif "STRAWCAL phase=settled" in line and not line.lstrip().startswith("print"):
+            fill = (t, n)
+    return None if fill is None or not n else (fill[0], fill[1], t, n)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("folders", nargs="+", type=Path)
+    a = ap.parse_args(argv)
+    rows = []
+    for folder in a.folders:
+        if not folder.is_dir():
+            ap.error(f"{folder} is not a folder")
+        for log in sorted(folder.rglob("log.liggghts")):
+            if "blown_up" in log.parts or (s := shares(log)) is None:
+                continue
+            rows.append(s)
+            print(f"{log.parent}: fill {s[1]} of {s[3]} steps ({100 * s[1] / s[3]:.1f} %), "
+                  f"{s[0]:.0f} of {s[2]:.0f} s of loop time ({100 * s[0] / s[2]:.1f} %)")
+    if not rows:
+        print("no run with a settled fill below those folders", file=sys.stderr)
+        return 1
+    ft, fn, tt, tn = (sum(r[i] for r in rows) for i in range(4))
+    print(f"over {len(rows)} runs: the fill takes {100 * fn / tn:.1f} % of the steps and "
+          f"{100 * ft / tt:.1f} % of the loop time")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
