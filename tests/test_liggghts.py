@@ -97,9 +97,9 @@ def test_the_watch_sees_the_lift_while_it_runs(liggghts, tmp_path, monkeypatch):
     assert any(step is not None and filled < step < lifted for _, step in seen), (filled, lifted, seen)
 
 
-def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_path, monkeypatch):
-    # the first real run is taken for a blow-up (as above) and stopped in its fill; the rescue
-    # runs the same deck again at the smaller timestep to a heap, the first attempt kept beside it
+def _first_run_blows_up(monkeypatch) -> list:
+    """Take the first real run for a blow-up (as above), so that the watch stops it in its
+    fill; the later ones run as they are. Gives the list of the runs' folders."""
     from strawcal import runner, simulate
     real_run, real_blew_up, runs = simulate.run_liggghts, runner.blew_up, []
 
@@ -110,6 +110,13 @@ def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_pa
 
     monkeypatch.setattr(runner, "WATCH_INTERVAL_S", 0.2)
     monkeypatch.setattr(simulate, "run_liggghts", run_counted)
+    return runs
+
+
+def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_path, monkeypatch):
+    # the rescue runs the same deck again at the smaller timestep to a heap, the first attempt
+    # kept beside it
+    runs = _first_run_blows_up(monkeypatch)
     out = tmp_path / "run"
     r, res = _tiny_seed7(out, "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.15")
     assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
@@ -122,6 +129,21 @@ def test_a_blown_up_real_run_is_rescued_at_the_smaller_timestep(liggghts, tmp_pa
                           if line.startswith("timestep ")) for d in (out / "blown_up", out))
     assert second == pytest.approx(0.75 * first, rel=1e-4) and (out / "final.dump").is_file()
     assert not (out / "blown_up" / "final.dump").exists() and (out / "blown_up" / "attempt.json").is_file()
+
+
+def test_a_real_fill_that_blows_up_at_its_own_step_is_run_again_at_the_runs(liggghts, tmp_path, monkeypatch):
+    # blown up in the fill at 0.35 of the Rayleigh time, the run goes again at tiny's own 0.2
+    # throughout (one timestep in its deck) to a heap, with no rescue option set
+    runs = _first_run_blows_up(monkeypatch)
+    out = tmp_path / "run"
+    r, res = _tiny_seed7(out, "fidelity.tiny.fill_timestep_rayleigh_fraction=0.35")
+    assert r.exit_code == 0 and res["status"] == "ok", res["reason"]
+    assert len(runs) == 2 and 5 < res["angle_deg"] < 85 and "blew up in its fill at 0.35" in r.output
+    assert res["fill_timestep_s"] == res["timestep_s"] and res["rescue"]["fill_timestep_rayleigh_fraction"] == 0.0
+    assert res["rescue"]["blown_up"]["fill_timestep_s"] == pytest.approx(1.75 * res["timestep_s"], rel=1e-9)
+    steps = [[line for line in (d / "in.repose").read_text().splitlines() if line.startswith("timestep ")]
+             for d in (out / "blown_up_fill", out)]
+    assert [len(s) for s in steps] == [2, 1] and (out / "final.dump").is_file()
 
 
 def test_the_fill_steps_at_its_own_timestep_and_the_rest_at_the_runs(liggghts, tmp_path):

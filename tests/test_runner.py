@@ -303,6 +303,63 @@ def test_a_run_that_blows_up_at_both_timesteps_is_unstable_and_says_so(fake_ligg
     assert len((tmp_path / "steps.txt").read_text().splitlines()) == 2  # one rescue, not more
 
 
+def _blow_up_in_fill_then(tmp_path, then: str) -> str:
+    """As `_blow_up_then`, but the first run blows up before its fill has settled."""
+    marker = tmp_path / "blew_up_once"
+    return (f'grep "^timestep" in.repose >> {tmp_path}/steps.txt; echo run >> {tmp_path}/steps.txt; '
+            f'if [ -e {marker} ]; then {then}; fi; touch {marker}; '
+            + _thermo_log("table", "       1    21084   0.0001   0.53", "    9181      954   15.07   0.54"))
+
+
+def test_a_fill_that_blows_up_at_its_own_step_is_run_again_at_the_runs(fake_liggghts, tmp_path):
+    # the fill at 0.3 of the Rayleigh time blows up before it settles: the run goes again at
+    # tiny's own 0.2 throughout (one timestep line), the first attempt kept in blown_up_fill/
+    fake_liggghts(_blow_up_in_fill_then(tmp_path, 'echo "ERROR: Lost atoms: original 500 current 3 (x.cpp:1)" '
+                                                  '> log.liggghts; exit 1'))
+    r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.3")
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "failed" and "Lost atoms" in res["reason"], res["reason"]
+    first, second = (tmp_path / "steps.txt").read_text().split("run\n")[:2]
+    (fill, step), (again,) = ([float(line.split()[1]) for line in a.splitlines()] for a in (first, second))
+    assert fill == pytest.approx(1.5 * step, rel=1e-3) and again == pytest.approx(step, rel=1e-3)
+    assert res["fill_timestep_s"] == pytest.approx(again, rel=1e-3)
+    kept, rescue = out / "blown_up_fill", res["rescue"]
+    assert rescue["timestep_rayleigh_fraction"] == 0.2 and rescue["fill_timestep_rayleigh_fraction"] == 0.0
+    assert rescue["blown_up"]["fill_timestep_s"] == pytest.approx(fill, rel=1e-3)
+    assert "20130 of 21084 spheres left the domain" in rescue["blown_up"]["reason"]
+    assert (kept / "attempt.json").is_file() and not (kept / "result.json").exists() and not (out / "blown_up").exists()
+    assert "blew up in its fill at 0.3 of the Rayleigh time" in r.output and "once more at 0.2 throughout" in r.output
+    assert res["inputs"]["fidelity"]["fill_timestep_rayleigh_fraction"] == 0.3  # the run as asked for
+
+
+def test_a_run_whose_fill_and_rerun_blow_up_goes_on_to_the_rescue(fake_liggghts, tmp_path):
+    # three attempts: the fill at 0.3, the run's 0.2 throughout, the rescue's 0.1; each blown-up
+    # attempt kept, the last record holding the one before it
+    fake_liggghts(_blow_up_in_fill_then(tmp_path, "true"))
+    r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.3",
+                       "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.1")
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable"
+    assert res["reason"].startswith("blew up at 0.2 and again at the rescue's 0.1 of the Rayleigh time: 20130 of")
+    assert (tmp_path / "steps.txt").read_text().count("run") == 3
+    blown = res["rescue"]["blown_up"]
+    assert blown["timestep_rayleigh_fraction"] == 0.2 and blown["reason"].startswith(
+        "blew up in its fill at 0.3 and again at the run's 0.2 of the Rayleigh time")
+    assert blown["rescue"]["blown_up"]["log_path"] == str(out / "blown_up_fill" / "log.liggghts")
+    assert (out / "blown_up" / "attempt.json").is_file() and (out / "blown_up_fill" / "attempt.json").is_file()
+    assert not (out / "blown_up" / "blown_up_fill").exists()
+    assert res["wall_time_s"] >= blown["wall_time_s"] >= blown["rescue"]["blown_up"]["wall_time_s"]
+
+
+def test_a_blow_up_after_the_settled_fill_is_not_run_again_for_the_fill(fake_liggghts, tmp_path):
+    # it blew up in the lift, at the run's own step: a rerun at that step would not help
+    fake_liggghts(_blow_up_then(tmp_path, "true"))
+    r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.3")
+    res = json.loads((out / "result.json").read_text())
+    assert r.exit_code == 3 and res["status"] == "unstable" and res["rescue"] == {}
+    assert not (out / "blown_up_fill").exists()
+
+
 def test_without_a_rescue_a_blown_up_run_runs_once(fake_liggghts, tmp_path):
     fake_liggghts(_blow_up_then(tmp_path, "true"))
     r, out = _simulate(tmp_path, "--no-views")

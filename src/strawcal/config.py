@@ -253,7 +253,9 @@ class Fidelity:
     # the collapse, where the friction corner's blow-ups were measured. At standard the fill
     # takes about half a run's steps and its loop time (benchmarks/fill_share.py; README).
     # 0 (the default): the run's step throughout. The fill-only runs of the density match and
-    # the shared packings fill the same way, so that what they weigh is what a run fills.
+    # the shared packings fill the same way, so that what they weigh is what a run fills. A
+    # run whose fill blows up at this step is run once more at timestep_rayleigh_fraction
+    # throughout, the blown-up attempt kept in blown_up_fill/ (strawcal.simulate.execute_run).
     fill_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
 
     # the fields that say what a run leaves to look at, not what it simulates

@@ -21,7 +21,7 @@ from typing import Any
 from . import __version__
 from .bulk import bulk_density
 from .cohesion import CONVERSION_TEXT
-from .config import Config
+from .config import Config, Fidelity
 from .deck import DECK_NAME, RESTART_NAME, RunSpec, deck_context, run_id_for, run_inputs, write_deck
 from .dump import read_dump
 from .errors import ConfigError, InputError, SimulationError, StrawcalError
@@ -78,8 +78,8 @@ class RunResult:
     rest_checkpoints: list[dict[str, Any]] = field(default_factory=list)
     # what the config put into the run besides its parameters (strawcal.deck.run_inputs)
     inputs: dict[str, Any] = field(default_factory=dict)
-    # only for a run that blew up and was run again at the fidelity's rescue timestep: that
-    # fraction of the Rayleigh time and the blown-up attempt (reason, timestep, costs, where)
+    # only for a run that blew up and was run again (`execute_run`): the step fractions of the
+    # attempt that gave this result and the blown-up attempt (reason, timesteps, costs, where)
     rescue: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -104,6 +104,7 @@ RUN_README = """# strawcal run {run_id}
 | `views/*.png` | side-view silhouettes of the final pile, with the fitted flanks |
 | `post/repose.pvd` | open in ParaView: the spheres (part 0) and the cylinder (part 1) as one time series; the `.vtp`/`.vtm` files it lists are LIGGGHTS' `dump custom/vtk` and `dump mesh/vtm` (fidelity option `vtk`) |
 | `collapse.webp`, `collapse.mp4` | the collapse movie, side view with the cylinder (fidelity option `movie`; its frames, dumped into `frames/`, are removed once it is made) |
+| `blown_up_fill/` | only when the fill blew up at the fidelity's `fill_timestep_rayleigh_fraction` and the run was run again at its own step throughout: the blown-up attempt's deck, log and record (`attempt.json`) |
 | `blown_up/` | only when the run blew up and was run again at the fidelity's `rescue_timestep_rayleigh_fraction`: the blown-up attempt's deck, log and record (`attempt.json`) |
 | `result.json` | status, reason, parameters, seed, fidelity, angles, costs, and the config values it ran with (`inputs`) |
 
@@ -210,6 +211,7 @@ def progress_lines(log, timestep_s: float, run_dir: Path, checkpoints: bool = Fa
 
 
 RESCUE_DIR = "blown_up"
+FILL_RESCUE_DIR = "blown_up_fill"
 ATTEMPT_NAME = "attempt.json"
 
 
@@ -221,51 +223,73 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
 
     A "lift" run starts from the restart file of its packing in ``packing_dir``, which is
     linked (or copied) into ``out`` so that the run folder reruns by hand on its own. A run
-    that blows up is run once more at the fidelity's ``rescue_timestep_rayleigh_fraction``
-    where that is set (`_rescue`).
+    that blows up is run again (`_rescue`), each time at most once:
+
+    - in its fill, where the fidelity fills at a longer step of its own
+      (``fill_timestep_rayleigh_fraction``): at the run's own step throughout, which the
+      fill's step was only a saving on;
+    - then, where it blows up (again), at the fidelity's ``rescue_timestep_rayleigh_fraction``
+      where that is set.
+
+    So a seed whose fill cannot take the longer step keeps its place in the sample, rather
+    than leaving out the packings that blow up.
     """
     def attempt(cfg: Config) -> RunResult:
         return _attempt(cfg, spec, run_id, version, out, executable, render_views, packing_dir, log)
 
+    fid = config.fidelity(spec.fidelity)
     result = attempt(config)
-    if result.status == "unstable" and config.fidelity(spec.fidelity).rescue_timestep_rayleigh_fraction:
-        result = _rescue(config, result, spec, out, log, attempt)
+    if (result.status == "unstable" and fid.fill_timestep_rayleigh_fraction > fid.timestep_rayleigh_fraction
+            and "settled" not in result.phases):  # it blew up before its fill had settled
+        result = _rescue(config, result, spec, out, log, attempt, FILL_RESCUE_DIR,
+                         dataclasses.replace(fid, fill_timestep_rayleigh_fraction=0.0),
+                         f"in its fill at {fid.fill_timestep_rayleigh_fraction:g}", "the run's")
+    if result.status == "unstable" and fid.rescue_timestep_rayleigh_fraction:
+        # the whole rerun at the rescue's step, the fill's too: the density match's fill blew up too
+        result = _rescue(config, result, spec, out, log, attempt, RESCUE_DIR,
+                         dataclasses.replace(fid, timestep_rayleigh_fraction=fid.rescue_timestep_rayleigh_fraction,
+                                             rescue_timestep_rayleigh_fraction=0.0,
+                                             fill_timestep_rayleigh_fraction=0.0),
+                         f"at {fid.timestep_rayleigh_fraction:g}", "the rescue's")
     atomic_write_json(out / RESULT_NAME, result.to_json())
     return result
 
 
-def _rescue(config: Config, blown: RunResult, spec: RunSpec, out: Path, log, attempt) -> RunResult:
-    """Run a blown-up run once more in ``out`` (``attempt``: the run under a given config) at
-    the fidelity's rescue fraction of the Rayleigh time. The blown-up attempt moves into
-    ``out/blown_up/`` with its record (attempt.json, not result.json, so that no reader counts
-    it as a run). The result is the second attempt's, under the same run id and inputs (the
-    run as asked for), its wall time both attempts' and its ``rescue`` the first attempt's;
-    killed in between, the folder has no result.json and counts as unfinished."""
+def _rescue(config: Config, blown: RunResult, spec: RunSpec, out: Path, log, attempt, kept_name: str,
+            again: Fidelity, where: str, whose: str) -> RunResult:
+    """Run a blown-up run once more in ``out`` (``attempt``: the run under a given config)
+    under the fidelity ``again``. The blown-up attempt moves into ``out/kept_name/`` with its
+    record (attempt.json, not result.json, so that no reader counts it as a run); ``where``
+    and ``whose`` say in the reason where it blew up and whose step the rerun took. The
+    result is the second attempt's, under the same run id and inputs (the run as asked for),
+    its wall time both attempts' and its ``rescue`` the first attempt's (with that attempt's
+    own ``rescue``, where it was a rerun already); killed in between, the folder has no
+    result.json and counts as unfinished."""
     fid = config.fidelity(spec.fidelity)
-    kept = out / RESCUE_DIR
+    kept = out / kept_name
     kept.mkdir()
     for path in list(out.iterdir()):
-        if path != kept:
+        if path.name not in (RESCUE_DIR, FILL_RESCUE_DIR):
             path.rename(kept / path.name)
-    first = {"timestep_rayleigh_fraction": fid.timestep_rayleigh_fraction, "timestep_s": blown.timestep_s,
+    first = {"timestep_rayleigh_fraction": fid.timestep_rayleigh_fraction, "timestep_s": blown.timestep_s, "fill_timestep_s": blown.fill_timestep_s,
              "reason": blown.reason.replace(str(out / LOG_NAME), str(kept / LOG_NAME)),
              "wall_time_s": blown.wall_time_s, "simulated_time_s": blown.simulated_time_s,
              "log_path": str(kept / LOG_NAME), "record": str(kept / ATTEMPT_NAME)}
+    if blown.rescue:
+        first["rescue"] = blown.rescue
     atomic_write_json(kept / ATTEMPT_NAME, {**blown.to_json(), "reason": first["reason"],
                                             "log_path": first["log_path"], "run_dir": str(kept)})
-    # the whole rerun at the rescue's step, the fill's too: the density match's fill blew up too
-    smaller = dataclasses.replace(fid, timestep_rayleigh_fraction=fid.rescue_timestep_rayleigh_fraction,
-                                  rescue_timestep_rayleigh_fraction=0.0, fill_timestep_rayleigh_fraction=0.0)
     if log is not None:
-        log(f"  the run blew up at {fid.timestep_rayleigh_fraction:g} of the Rayleigh time (kept in {kept});"
-            f" once more at {smaller.timestep_rayleigh_fraction:g}")
-    result = attempt(dataclasses.replace(config, fidelities={**config.fidelities, spec.fidelity: smaller}))
+        log(f"  the run blew up {where} of the Rayleigh time (kept in {kept});"
+            f" once more at {again.timestep_rayleigh_fraction:g} throughout")
+    result = attempt(dataclasses.replace(config, fidelities={**config.fidelities, spec.fidelity: again}))
     result.inputs = blown.inputs
     result.wall_time_s = (result.wall_time_s or 0.0) + (blown.wall_time_s or 0.0)
-    result.rescue = {"timestep_rayleigh_fraction": smaller.timestep_rayleigh_fraction, "blown_up": first}
+    result.rescue = {"timestep_rayleigh_fraction": again.timestep_rayleigh_fraction,
+                     "fill_timestep_rayleigh_fraction": again.fill_timestep_rayleigh_fraction, "blown_up": first}
     if result.status == "unstable":
-        result.reason = (f"blew up at {fid.timestep_rayleigh_fraction:g} and again at the rescue's "
-                         f"{smaller.timestep_rayleigh_fraction:g} of the Rayleigh time: {result.reason}")
+        result.reason = (f"blew up {where} and again at {whose} "
+                         f"{again.timestep_rayleigh_fraction:g} of the Rayleigh time: {result.reason}")
     return result
 
 
