@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         if not folder.is_dir():
             ap.error(f"{folder} is not a folder")
         for log in sorted(folder.rglob("log.liggghts")):
-            if "blown_up" in log.parts or (s := shares(log)) is None:
+            if {"blown_up", "blown_up_fill"} & set(log.parts) or (s := shares(log)) is None:  # kept attempts
                 continue
             rows.append(s)
             print(f"{log.parent}: fill {s[1]} of {s[3]} steps ({100 * s[1] / s[3]:.1f} %), "

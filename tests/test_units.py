@@ -613,7 +613,7 @@ def test_status_says_how_far_each_unfinished_run_has_got(tmp_path):
 def test_fill_share_sums_the_loop_times_up_to_the_settled_fill(tmp_path):
     """benchmarks/fill_share.py: of a log with loop lines of 3 s / 300 steps and 1 s / 100 steps
     before its settled fill and 4 s / 600 steps after it, the fill is 40 % of the steps and 50 %
-    of the loop time; the echoed print command is not the phase; a blown-up attempt is left out;
+    of the loop time; the echoed print command is not the phase; blown-up attempts are left out;
     a folder with no settled fill is refused."""
     import subprocess
     import sys
@@ -627,7 +627,8 @@ def test_fill_share_sums_the_loop_times_up_to_the_settled_fill(tmp_path):
     log(tmp_path / "p" / "seed1", [loop.format(3.0, 300), loop.format(1.0, 100),
                                    "STRAWCAL phase=settled step=400 vrms=0.004", loop.format(4.0, 600),
                                    'print "STRAWCAL phase=settled step=${nstep}"', "STRAWCAL phase=done step=1000"])
-    log(tmp_path / "p" / "seed1" / "blown_up", [loop.format(1.0, 10), "STRAWCAL phase=settled step=10"])
+    for kept in ("blown_up", "blown_up_fill"):
+        log(tmp_path / "p" / "seed1" / kept, [loop.format(1.0, 10), "STRAWCAL phase=settled step=10"])
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "fill_share.py"
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "p")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
