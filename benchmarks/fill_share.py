@@ -2,8 +2,8 @@
 
     python benchmarks/fill_share.py runs/probe_standard_corner_mu13_g012_dt010
 
-For each run folder below the given ones (a ``log.liggghts`` with a ``STRAWCAL
-phase=settled`` line), it sums the "Loop time of T on 1 procs for N steps" lines before the
+For each finished run folder below the given ones (a ``result.json`` beside a
+``log.liggghts`` with a ``STRAWCAL phase=settled`` line; a run still going is left out), it sums the "Loop time of T on 1 procs for N steps" lines before the
 settled fill and over the whole log, and prints the fill's share of the steps and of the loop
 time per run and over all runs. The loop time leaves out LIGGGHTS' start, the dumps and the
 measurement, so it is a floor on a run's wall. This is the figure behind the fill step of
@@ -42,13 +42,14 @@ def main(argv: list[str] | None = None) -> int:
         if not folder.is_dir():
             ap.error(f"{folder} is not a folder")
         for log in sorted(folder.rglob("log.liggghts")):
-            if {"blown_up", "blown_up_fill"} & set(log.parts) or (s := shares(log)) is None:  # kept attempts
+            if ({"blown_up", "blown_up_fill"} & set(log.parts)  # attempts kept beside a rerun
+                    or not (log.parent / "result.json").is_file() or (s := shares(log)) is None):
                 continue
             rows.append(s)
             print(f"{log.parent}: fill {s[1]} of {s[3]} steps ({100 * s[1] / s[3]:.1f} %), "
                   f"{s[0]:.0f} of {s[2]:.0f} s of loop time ({100 * s[0] / s[2]:.1f} %)")
     if not rows:
-        print("no run with a settled fill below those folders", file=sys.stderr)
+        print("no finished run with a settled fill below those folders", file=sys.stderr)
         return 1
     ft, fn, tt, tn = (sum(r[i] for r in rows) for i in range(4))
     print(f"over {len(rows)} runs: the fill takes {100 * fn / tn:.1f} % of the steps and "

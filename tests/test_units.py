@@ -613,26 +613,29 @@ def test_status_says_how_far_each_unfinished_run_has_got(tmp_path):
 def test_fill_share_sums_the_loop_times_up_to_the_settled_fill(tmp_path):
     """benchmarks/fill_share.py: of a log with loop lines of 3 s / 300 steps and 1 s / 100 steps
     before its settled fill and 4 s / 600 steps after it, the fill is 40 % of the steps and 50 %
-    of the loop time; the echoed print command is not the phase; blown-up attempts are left out;
-    a folder with no settled fill is refused."""
+    of the loop time; the echoed print command is not the phase; blown-up attempts and a run still
+    going are left out; a folder with no finished, settled fill is refused."""
     import subprocess
     import sys
     from pathlib import Path
 
-    def log(folder, lines):
+    def log(folder, lines, finished=True):
         folder.mkdir(parents=True)
         (folder / "log.liggghts").write_text("\n".join(lines) + "\n")
+        if finished:
+            (folder / "result.json").write_text("{}")
 
     loop = "Loop time of {} on 1 procs for {} steps with 21084 atoms"
     log(tmp_path / "p" / "seed1", [loop.format(3.0, 300), loop.format(1.0, 100),
                                    "STRAWCAL phase=settled step=400 vrms=0.004", loop.format(4.0, 600),
                                    'print "STRAWCAL phase=settled step=${nstep}"', "STRAWCAL phase=done step=1000"])
     for kept in ("blown_up", "blown_up_fill"):
-        log(tmp_path / "p" / "seed1" / kept, [loop.format(1.0, 10), "STRAWCAL phase=settled step=10"])
+        log(tmp_path / "p" / "seed1" / kept, [loop.format(1.0, 10), "STRAWCAL phase=settled step=10"], False)
+    log(tmp_path / "p" / "seed2", [loop.format(1.0, 10), "STRAWCAL phase=settled step=10"], False)  # still going
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "fill_share.py"
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "p")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "over 1 runs: the fill takes 40.0 % of the steps and 50.0 % of the loop time" in r.stdout, r.stdout
     log(tmp_path / "q" / "seed1", [loop.format(3.0, 300)])
     r = subprocess.run([sys.executable, str(script), str(tmp_path / "q")], capture_output=True, text=True)
-    assert r.returncode == 1 and "no run with a settled fill" in r.stderr
+    assert r.returncode == 1 and "no finished run with a settled fill" in r.stderr
