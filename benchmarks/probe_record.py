@@ -8,7 +8,8 @@ folder's name), the seed, the status and reason, the image angle (re-rendered fr
 ``final.dump`` where older code stored the profile angle only), whether it partly stood
 (``strawcal.verdict.partly_standing``) and with how many flanks steeper than 70 degrees, the
 fill's and the particles' density, the wall time (both attempts' for a run the fidelity
-option ``rescue_timestep_rayleigh_fraction`` ran again after a blow-up, whose reason then says
+option ``rescue_timestep_rayleigh_fraction`` ran again after a blow-up, or whose fill blew up
+at ``fill_timestep_rayleigh_fraction`` and ran again at the run's step; its reason then says
 so), the parameters off the embedded defaults
 and the inputs off the embedded config (``stored_runs.py``'s comparison), the run id and the
 LIGGGHTS version. Collecting a folder again replaces its rows run by run; rows of folders
@@ -215,7 +216,10 @@ def _row(result: Path, embedded) -> dict:
     if status in FINISHED_OK and (why := stored_instability(result.parent / LOG_NAME)) is not None:
         status, reason = "unstable", f"recorded ok, blew up by today's rules: {why}"
     if (rescue := r.get("rescue")) and status in FINISHED_OK:  # ok at the rescue's step: say after what
-        reason = (f"rescued at {rescue['timestep_rayleigh_fraction']:g} of the Rayleigh time after: "
+        asked = r.get("inputs", {}).get("fidelity", {})
+        fill = (f", its fill at {asked['fill_timestep_rayleigh_fraction']:g} having blown up,"
+                if rescue["timestep_rayleigh_fraction"] == asked.get("timestep_rayleigh_fraction") else "")
+        reason = (f"rescued at {rescue['timestep_rayleigh_fraction']:g} of the Rayleigh time{fill} after: "
                   + rescue["blown_up"]["reason"])
     off_default = {k: v for k, v in r["parameters"].items()
                    if abs(v - embedded.space.factor(k).default) > 1e-9}

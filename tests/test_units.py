@@ -311,14 +311,25 @@ def test_probe_record_says_which_heap_a_rescue_gave(tmp_path):
          "inputs": {"fidelity": {"n_views": 4, "rescue_timestep_rayleigh_fraction": 0.1}},
          "rescue": {"timestep_rayleigh_fraction": 0.1,
                     "blown_up": {"reason": f"{blown} (log: {run}/blown_up/log.liggghts; last lines: x)"}}}))
+    # and one whose fill blew up at its own step, rerun at the run's step throughout
+    fill = tmp_path / "probe_c" / "seed5"
+    fill.mkdir()
+    fill.joinpath("result.json").write_text(json.dumps(
+        {"fidelity": "standard", "parameters": {}, "seed": 5, "run_id": "id5", "status": "ok", "reason": "",
+         "angle_deg": 40.1, "angle_method": "image", "image": {"views": []}, "wall_time_s": 1300.0,
+         "inputs": {"fidelity": {"n_views": 4, "timestep_rayleigh_fraction": 0.1,
+                                 "fill_timestep_rayleigh_fraction": 0.25}},
+         "rescue": {"timestep_rayleigh_fraction": 0.1, "fill_timestep_rayleigh_fraction": 0.0,
+                    "blown_up": {"reason": f"{blown} (log: {fill}/blown_up_fill/log.liggghts; last lines: x)"}}}))
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
     record = tmp_path / "rec.csv"
     r = subprocess.run([sys.executable, str(script), str(run.parent), "--record", str(record)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    (row,) = csv.DictReader(record.open())
-    assert row["status"] == "ok" and float(row["angle_deg"]) == 46.9
-    assert row["reason"] == f"rescued at 0.1 of the Rayleigh time after: {blown}"
+    rescued, refilled = csv.DictReader(record.open())
+    assert rescued["status"] == "ok" and float(rescued["angle_deg"]) == 46.9
+    assert rescued["reason"] == f"rescued at 0.1 of the Rayleigh time after: {blown}"
+    assert refilled["reason"] == f"rescued at 0.1 of the Rayleigh time, its fill at 0.25 having blown up, after: {blown}"
 
 
 def _write_record(path, rows):
