@@ -227,7 +227,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
 
     - in its fill, where the fidelity fills at a longer step of its own
       (``fill_timestep_rayleigh_fraction``): at the run's own step throughout, which the
-      fill's step was only a saving on;
+      fill's step was only a saving on (a shared packing's lift run fills nothing);
     - then, where it blows up (again), at the fidelity's ``rescue_timestep_rayleigh_fraction``
       where that is set.
 
@@ -240,7 +240,7 @@ def execute_run(config: Config, spec: RunSpec, run_id: str, version: str, out: P
     fid = config.fidelity(spec.fidelity)
     result = attempt(config)
     if (result.status == "unstable" and fid.fill_timestep_rayleigh_fraction > fid.timestep_rayleigh_fraction
-            and "settled" not in result.phases):  # it blew up before its fill had settled
+            and spec.phase != "lift" and "settled" not in result.phases):  # blown up in its own fill
         result = _rescue(config, result, spec, out, log, attempt, FILL_RESCUE_DIR,
                          dataclasses.replace(fid, fill_timestep_rayleigh_fraction=0.0),
                          f"in its fill at {fid.fill_timestep_rayleigh_fraction:g}", "the run's")
@@ -271,7 +271,8 @@ def _rescue(config: Config, blown: RunResult, spec: RunSpec, out: Path, log, att
     for path in list(out.iterdir()):
         if path.name not in (RESCUE_DIR, FILL_RESCUE_DIR):
             path.rename(kept / path.name)
-    first = {"timestep_rayleigh_fraction": fid.timestep_rayleigh_fraction, "timestep_s": blown.timestep_s, "fill_timestep_s": blown.fill_timestep_s,
+    first = {"timestep_rayleigh_fraction": fid.timestep_rayleigh_fraction, "timestep_s": blown.timestep_s,
+             "fill_timestep_s": blown.fill_timestep_s,
              "reason": blown.reason.replace(str(out / LOG_NAME), str(kept / LOG_NAME)),
              "wall_time_s": blown.wall_time_s, "simulated_time_s": blown.simulated_time_s,
              "log_path": str(kept / LOG_NAME), "record": str(kept / ATTEMPT_NAME)}
