@@ -351,6 +351,26 @@ def test_a_run_whose_fill_and_rerun_blow_up_goes_on_to_the_rescue(fake_liggghts,
     assert res["wall_time_s"] >= blown["wall_time_s"] >= blown["rescue"]["blown_up"]["wall_time_s"]
 
 
+def test_a_shared_packings_lift_run_is_not_run_again_for_the_fill(fake_liggghts, tmp_path):
+    # a lift run starts from its packing's restart file and fills nothing, so a blow-up before
+    # its re-settle is not the fill's step: one attempt, no blown_up_fill/
+    from strawcal.config import load_config
+    from strawcal.deck import RESTART_NAME, RunSpec
+    from strawcal.simulate import execute_run
+
+    script = fake_liggghts(_blow_up_in_fill_then(tmp_path, "true"))
+    config = load_config(overrides={"fidelity.tiny.fill_timestep_rayleigh_fraction": 0.3,
+                                    "material.straw.density_mode": "particle"})
+    packing, out = tmp_path / "packing", tmp_path / "run"
+    packing.mkdir()
+    out.mkdir()
+    (packing / RESTART_NAME).write_text("restart")
+    spec = RunSpec(parameters={}, seed=1, fidelity="tiny", phase="lift", packing_id="p1")
+    result = execute_run(config, spec, "id1", "v", out, str(script), render_views=False, packing_dir=packing)
+    assert result.status == "unstable" and result.rescue == {} and not (out / "blown_up_fill").exists()
+    assert (tmp_path / "steps.txt").read_text().count("run") == 1
+
+
 def test_a_blow_up_after_the_settled_fill_is_not_run_again_for_the_fill(fake_liggghts, tmp_path):
     # it blew up in the lift, at the run's own step: a rerun at that step would not help
     fake_liggghts(_blow_up_then(tmp_path, "true"))
