@@ -3,10 +3,11 @@
     python benchmarks/fill_share.py runs/probe_standard_corner_mu13_g012_dt010
 
 For each finished run folder below the given ones (a ``result.json`` beside a
-``log.liggghts`` with a ``STRAWCAL phase=settled`` line; a run still going is left out), it sums the "Loop time of T on 1 procs for N steps" lines before the
-settled fill and over the whole log, and prints the fill's share of the steps and of the loop
-time per run and over all runs. The loop time leaves out LIGGGHTS' start, the dumps and the
-measurement, so it is a floor on a run's wall. This is the figure behind the fill step of
+``log.liggghts`` with a ``STRAWCAL phase=settled`` line; a run still going is left out), it
+sums the "Loop time of T on 1 procs for N steps" lines before the settled fill and over the
+whole log, and prints the fill's share of the steps and of the loop time per run and over
+all runs. The loop time leaves out LIGGGHTS' start, the dumps and the measurement, so it is a
+floor on a run's wall. This is the figure behind the fill step of
 ``fidelity.NAME.fill_timestep_rayleigh_fraction`` (README, "Fidelity profiles").
 """
 
