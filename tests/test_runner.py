@@ -251,6 +251,10 @@ def test_flexible_stems_reads_liggghts_output_with_stray_bytes(fake_liggghts, tm
     assert out.returncode == 1 and "ERROR: Invalid angle style \ufffd" in out.stdout
 
 
+# a later attempt that crashes, so that the run is failed for its own reason
+_CRASH = 'echo "ERROR: Lost atoms: original 500 current 3 (x.cpp:1)" > log.liggghts; exit 1'
+
+
 def _blow_up_then(tmp_path, then: str) -> str:
     """A fake that blows up on its first run (spheres thrown out, as at standard) and runs
     ``then`` on every later one, saying at which timestep each ran."""
@@ -263,8 +267,7 @@ def _blow_up_then(tmp_path, then: str) -> str:
 
 
 def test_a_blown_up_run_is_run_again_at_the_rescue_timestep_and_both_are_kept(fake_liggghts, tmp_path):
-    fake_liggghts(_blow_up_then(tmp_path, 'echo "ERROR: Lost atoms: original 500 current 3 (x.cpp:1)" '
-                                          '> log.liggghts; exit 1'))
+    fake_liggghts(_blow_up_then(tmp_path, _CRASH))
     r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.rescue_timestep_rayleigh_fraction=0.1")
     res = json.loads((out / "result.json").read_text())
     # the second attempt is the run: here it crashes, so the run is failed for its own reason
@@ -314,8 +317,7 @@ def _blow_up_in_fill_then(tmp_path, then: str) -> str:
 def test_a_fill_that_blows_up_at_its_own_step_is_run_again_at_the_runs(fake_liggghts, tmp_path):
     # the fill at 0.3 of the Rayleigh time blows up before it settles: the run goes again at
     # tiny's own 0.2 throughout (one timestep line), the first attempt kept in blown_up_fill/
-    fake_liggghts(_blow_up_in_fill_then(tmp_path, 'echo "ERROR: Lost atoms: original 500 current 3 (x.cpp:1)" '
-                                                  '> log.liggghts; exit 1'))
+    fake_liggghts(_blow_up_in_fill_then(tmp_path, _CRASH))
     r, out = _simulate(tmp_path, "--no-views", "--set", "fidelity.tiny.fill_timestep_rayleigh_fraction=0.3")
     res = json.loads((out / "result.json").read_text())
     assert r.exit_code == 3 and res["status"] == "failed" and "Lost atoms" in res["reason"], res["reason"]
