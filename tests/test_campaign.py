@@ -161,8 +161,11 @@ def test_bo_calibrates_the_standin_with_few_simulations(config, tmp_path):
     from strawcal.stages.bo import run_bo
 
     ev = Evaluator(config, tmp_path / "c", backend="python:strawcal.standin:paper_response", jobs=2)
-    s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=30)
-    assert s.success and s.simulations_used <= 30
+    # 40: later sets are tested at falling levels (strawcal.verdict.sequential_alpha); here the
+    # sixth set, at 0.12 %, verified after 30 simulations with 0.015 deg to spare, too little to
+    # count on across machines (the GP's last bits differ), so there is room for one set more
+    s = run_bo(config, tmp_path / "c" / "bo", ev, factors=["C", "E", "G"], budget=40)
+    assert s.success and s.simulations_used <= 40
     v = s.verification
     assert abs(v["mean_angle_deg"] - 42.3) <= 0.423 and v["n"] >= 3
     # the stand-in's noise is 0.25 deg: the GP's estimate must be of that order

@@ -14,7 +14,7 @@ from strawcal_cli.main import main
 from strawcal.errors import InputError
 from strawcal.lab import analyse, set_toml_value
 from strawcal.materials import PAPER_WHEAT_STRAW, MaterialDB
-from strawcal.verdict import best_attempt
+from strawcal.verdict import best_attempt, sequential_alpha
 
 
 def _csv(tmp_path, name, text):
@@ -170,6 +170,10 @@ def test_a_bo_calibration_is_stored_with_its_runs_and_intervals(tmp_path, monkey
     # of several sets the summary stands by the best, not the last: a set cut short by the end
     # of the budget once displaced an earlier consistent one, and this test failed on it
     assert bo["verification"] == best_attempt(bo["attempts"], bo["target_angle_deg"])
+    # each set's equivalence at its level in the search (5 %/(j (j + 1))), and the sentences say so
+    assert [a["equivalence"]["tost_alpha"] for a in bo["attempts"]] == [
+        sequential_alpha(j) for j in range(1, len(bo["attempts"]) + 1)]
+    assert "equivalence tested at 2.5 % (set 1 of a search, 5 %/(1 x 2))" in r.output
     assert (f"the best of {len(bo['attempts'])} verification sets" in r.output) == (len(bo["attempts"]) > 1)
     r = CliRunner().invoke(main, ["materials", "add", "--from-campaign", str(camp), "--db", db])
     assert r.exit_code == 0, r.output

@@ -11,7 +11,7 @@ from strawcal.campaign import Evaluator
 from strawcal.config import load_config
 from strawcal.stages.artifacts import out_of_range_sentence
 from strawcal.stages.mfbo import EDGE_RADIUS, CoKriging, mfbo_evaluators, run_mfbo
-from strawcal.verdict import best_attempt
+from strawcal.verdict import best_attempt, sequential_alpha
 
 MF = "python:tests.backends:two_fidelity"
 
@@ -41,6 +41,9 @@ def test_mfbo_calibrates_to_the_known_answer_and_verifies_at_the_high_fidelity_o
     v = s.verification
     assert v["fidelity"] == "standard" and v["verdict"] in ("verified", "consistent")
     assert v == best_attempt(s.attempts, 42.3, 2.0)
+    # the j-th set's equivalence at 5 %/(j (j + 1)): a false "verified" over all sets stays under 5 %
+    assert [a["equivalence"]["tost_alpha"] for a in s.attempts] == [
+        sequential_alpha(j) for j in range(1, len(s.attempts) + 1)]
     assert v["ci95_half_width_deg"] <= 2.0 and v["ci95_deg"][0] <= 42.3 + 2 * 2.0
     p = s.parameters
     # the target line at the high fidelity: G = 0.0715 - 0.1 (C - 0.14)

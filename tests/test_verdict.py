@@ -1,6 +1,7 @@
 """Verification as an equivalence test, and a target with its own uncertainty."""
 
 import json
+import math
 from pathlib import Path
 
 import cv2
@@ -10,14 +11,21 @@ from click.testing import CliRunner
 from strawcal_cli.main import main
 
 from strawcal.config import load_config
-from strawcal.verdict import Target, equivalence_verdict, seeds_for_equivalence, verdict_of_runs
+from strawcal.errors import AnalysisError
+from strawcal.verdict import (
+    Target,
+    equivalence_verdict,
+    seeds_for_equivalence,
+    sequential_alpha,
+    verdict_of_runs,
+)
 
 
 def test_tost_verdicts_on_known_samples():
     rng = np.random.default_rng(0)
     on = 42.3 + rng.normal(0, 0.25, 12)
     v = equivalence_verdict(on, 42.3, 0.42)
-    assert v.verdict == "verified" and -0.42 < v.ci90_difference_deg[0] < v.ci90_difference_deg[1] < 0.42
+    assert v.verdict == "verified" and -0.42 < v.tost_difference_deg[0] < v.tost_difference_deg[1] < 0.42
     wide = 42.3 + rng.normal(0, 5.0, 5)  # on target, but the interval is wider than the tolerance
     assert equivalence_verdict(wide, 42.3, 0.42).verdict == "consistent"
     off = 45.0 + rng.normal(0, 0.25, 12)
@@ -321,3 +329,23 @@ def test_stored_runs_says_how_much_one_photo_of_a_heap_scatters(tmp_path):
     flanks = [x for views in heaps for v in views for x in v]
     assert (f"one photo of one heap (a view's two flanks): sd {statistics.stdev(photos):.2f} deg over 4 views "
             f"of 2 heaps; one flank: sd {statistics.stdev(flanks):.2f} deg") in r.stdout, r.stdout
+
+
+def test_a_search_of_several_sets_claims_a_false_verified_at_most_five_percent_of_the_time():
+    """Five sets in a row at a true mean on the tolerance's edge (the hardest false case),
+    stopping at the first verified: at 5 % a set the search claims a false "verified" about
+    a fifth of the time; at the falling levels of sequential_alpha at most 5 %."""
+    rng = np.random.default_rng(20261225)
+    tol, n, sd, trials = 0.42, 12, 0.3, 2000
+    sets = 42.3 + tol + rng.normal(0.0, sd, (trials, 5, n))  # every candidate is just off target
+
+    def false_claims(level):
+        return np.mean([any(equivalence_verdict(s, 42.3, tol, alpha=level(j)).verdict == "verified"
+                            for j, s in enumerate(trial, start=1)) for trial in sets])
+
+    fixed, spent = false_claims(lambda j: 0.05), false_claims(sequential_alpha)
+    assert fixed > 0.15  # 1 - 0.95^5 = 0.23 at the edge: the inflation the levels exist for
+    assert spent <= 0.05 + 3 * math.sqrt(0.05 * 0.95 / trials)  # within Monte Carlo error of 5 %
+    assert equivalence_verdict(sets[0, 0], 42.3, tol, alpha=0.0125).tost_alpha == 0.0125
+    with pytest.raises(AnalysisError, match="must lie in"):
+        equivalence_verdict(sets[0, 0], 42.3, tol, alpha=0.1)

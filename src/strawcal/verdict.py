@@ -8,6 +8,17 @@ n_t physical tests with sd s_t, the difference's standard error is sqrt(s^2/n + 
 with Welch-Satterthwaite degrees of freedom: a calibration cannot be more exact than its
 target.
 
+A search (BO, mfbo) verifies one candidate after another and stops at the first verified
+set, so a 5 % test per set would let k sets claim a false ``verified`` with a chance of up
+to k x 5 %. Its j-th set is therefore tested at 5 %/(j (j + 1)) (``sequential_alpha``: 2.5,
+0.83, 0.42, 0.25 % ...), levels that sum to 5 % (1 - 1/(k + 1)) over k sets, under 5 % however
+many it makes (alpha spending by Bonferroni's inequality), so that whichever set the search
+stands by, a ``verified`` is wrong at most 5 % of the time. Every set started counts, one cut
+short as clearly off too: a rule that skipped sets by their own data would not keep the
+bound. A lone verification (``strawcal verify``) stays at 5 %. ``consistent`` and ``rejected`` keep the 95 % interval of each set: ``consistent`` claims
+only that the data cannot tell the set from the target, and a summary that stands by one of
+several sets says how many it made (``attempts_text``).
+
 A column that stood (no heap, so no angle) is counted, not dropped unremarked: every
 repetition of the physical test gave a heap, so a set that leaves columns standing does not
 reproduce it, and the mean of the columns that did collapse lacks the steepest outcomes.
@@ -49,12 +60,28 @@ from .geometric import wall_flanks
 
 VERDICTS = ("verified", "consistent", "rejected")
 RULE = ("verified: the 90 % CI of the mean minus the target lies inside +-tolerance (two "
-        "one-sided tests at 5 %); consistent: not verified, but the 95 % CI contains the target; "
+        "one-sided tests at 5 %; a search's j-th set at 5 %/(j(j+1)), with the matching CI); "
+        "consistent: not verified, but the 95 % CI contains the target; "
         "rejected: otherwise; with a standing column (no heap) or a partly standing one (2 or more "
         "flanks above 70 deg, not in the mean) at most consistent, rejected when at least half "
         "the columns stood wholly or partly")
 PARTLY_STANDING_FLANKS = 2  # flanks steeper than geometric.STANDING_WALL_DEG that mark a lump
 POWER = 0.8  # the power at which verification sets are sized (true difference 0)
+ALPHA = 0.05  # the level of each one-sided test of a lone verification
+
+
+def sequential_alpha(j: int) -> float:
+    """The TOST level of a search's ``j``-th verification set (1, 2, ...): ``ALPHA / (j (j + 1))``,
+    whose sum over k sets is ``ALPHA (1 - 1/(k + 1))``: under ``ALPHA`` however many sets a
+    search makes (the module doc). It falls more slowly than halving (0.12 % against 0.08 % at
+    the sixth set), as a search that stops sets early as clearly off makes several.
+
+    >>> [round(sequential_alpha(j), 5) for j in (1, 2, 3)], sum(sequential_alpha(j) for j in range(1, 200)) < ALPHA
+    ([0.025, 0.00833, 0.00417], True)
+    """
+    if j < 1:
+        raise ValueError(f"set number {j!r}: the first set of a search is 1")
+    return ALPHA / (j * (j + 1))
 
 
 @dataclass(frozen=True)
@@ -152,7 +179,7 @@ class Verdict:
     sd_angle_deg: float | None
     n_ok: int
     ci95_deg: list[float] | None        # of the simulated mean
-    ci90_difference_deg: list[float] | None   # of mean - target (the TOST interval)
+    tost_difference_deg: list[float] | None   # of mean - target: the 1 - 2 tost_alpha CI (TOST)
     ci95_difference_deg: list[float] | None
     target_angle_deg: float
     target_ci95_deg: list[float] | None
@@ -161,6 +188,7 @@ class Verdict:
     rule: str = RULE
     # angles of the columns that partly stood (a wall beside a slope): not in the mean
     partly_standing_deg: list[float] = field(default_factory=list)
+    tost_alpha: float = ALPHA  # each one-sided test's level (sequential_alpha in a search)
 
     @property
     def n_partly_standing(self) -> int:
@@ -176,7 +204,9 @@ class Verdict:
 
     @classmethod
     def from_json(cls, data: Mapping) -> Verdict:
-        """The verdict a summary stored (``to_json``; older summaries lack the newer fields)."""
+        """The verdict a summary stored (``to_json``; older summaries lack the newer fields and
+        name the TOST interval ``ci90_difference_deg``, at 5 %)."""
+        data = {("tost_difference_deg" if k == "ci90_difference_deg" else k): v for k, v in data.items()}
         return cls(**{k: v for k, v in data.items() if k != "n_partly_standing"})
 
     def sentence(self) -> str:
@@ -195,7 +225,14 @@ class Verdict:
         stood = (f"; {self.n_standing} of {self.n_finished} columns stood (no heap, not in "
                  "the mean)" if self.n_standing else "")
         partly = f"; {self._partly_text()}" if self.partly_standing_deg else ""
-        return f"{self.verdict.upper()}: {angle}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg{stood}{partly}"
+        level = ""
+        if not math.isclose(self.tost_alpha, ALPHA):
+            j = round((math.sqrt(1 + 4 * ALPHA / self.tost_alpha) - 1) / 2)  # ALPHA / (j (j + 1))
+            level = f"; equivalence tested at {100 * self.tost_alpha:.3g} %" + (
+                f" (set {j} of a search, 5 %/({j} x {j + 1}))"
+                if j >= 1 and math.isclose(sequential_alpha(j), self.tost_alpha) else "")
+        return (f"{self.verdict.upper()}: {angle}; {tgt}, tolerance +-{self.tolerance_deg:.3g} deg"
+                f"{stood}{partly}{level}")
 
     def _partly_text(self) -> str:
         if not self.partly_standing_deg:
@@ -243,7 +280,8 @@ def heap_angles(runs: Sequence[Mapping]) -> list[float]:
             if r["status"] == "ok" and r.get("angle_deg") is not None and not partly_standing(r)]
 
 
-def verdict_of_runs(runs: Sequence[Mapping], target: float | Target, tolerance_deg: float) -> Verdict:
+def verdict_of_runs(runs: Sequence[Mapping], target: float | Target, tolerance_deg: float,
+                    alpha: float = ALPHA) -> Verdict:
     """The verdict of a verification set of finished runs (each with ``status`` and
     ``angle_deg``, and ``image`` where views were measured): the angles of the heaps, with the
     ``standing`` and the partly standing columns counted.
@@ -256,17 +294,27 @@ def verdict_of_runs(runs: Sequence[Mapping], target: float | Target, tolerance_d
     partly = [r["angle_deg"] for r in runs if partly_standing(r)]
     n_standing = sum(r["status"] == "standing" for r in runs)
     return equivalence_verdict(heap_angles(runs), target, tolerance_deg, n_standing=n_standing,
-                               partly_standing_deg=partly)
+                               partly_standing_deg=partly, alpha=alpha)
 
 
 def equivalence_verdict(angles: Sequence[float], target: float | Target, tolerance_deg: float, *,
-                        n_standing: int = 0, partly_standing_deg: Sequence[float] = ()) -> Verdict:
+                        n_standing: int = 0, partly_standing_deg: Sequence[float] = (),
+                        alpha: float = ALPHA) -> Verdict:
     """The verdict of a verification set of simulated heap ``angles``, with ``n_standing``
-    more columns that stood and the angles of those that partly stood (see the module doc)."""
+    more columns that stood and the angles of those that partly stood, its equivalence tested
+    at ``alpha`` (``sequential_alpha`` for a search's sets; see the module doc).
+
+    >>> equivalence_verdict([42.2, 42.4, 42.3, 42.35], 42.3, 0.2).verdict
+    'verified'
+    >>> equivalence_verdict([42.2, 42.4, 42.3, 42.35], 42.3, 0.2, alpha=sequential_alpha(3)).verdict
+    'consistent'
+    """
     t = target if isinstance(target, Target) else Target(float(target))
     if not (math.isfinite(tolerance_deg) and tolerance_deg > 0):
         raise AnalysisError(f"tolerance {tolerance_deg!r} deg must be a positive number")
-    v = _angle_verdict(angles, t, tolerance_deg)
+    if not 0 < alpha <= ALPHA:
+        raise AnalysisError(f"equivalence level {alpha!r} must lie in (0, {ALPHA}]")
+    v = _angle_verdict(angles, t, tolerance_deg, alpha)
     partly = [float(a) for a in partly_standing_deg]
     not_heaps = int(n_standing) + len(partly)
     if not not_heaps:
@@ -275,42 +323,45 @@ def equivalence_verdict(angles: Sequence[float], target: float | Target, toleran
     return replace(v, verdict=verdict, n_standing=int(n_standing), partly_standing_deg=partly)
 
 
-def _angle_verdict(angles: Sequence[float], t: Target, tolerance_deg: float) -> Verdict:
+def _angle_verdict(angles: Sequence[float], t: Target, tolerance_deg: float, alpha: float) -> Verdict:
     a = np.asarray([x for x in angles if x is not None and math.isfinite(x)], float)
     n = int(a.size)
     if n == 0:
-        return Verdict("rejected", None, None, 0, None, None, None, t.angle_deg, t.ci95_deg(), tolerance_deg)
+        return Verdict("rejected", None, None, 0, None, None, None, t.angle_deg, t.ci95_deg(), tolerance_deg,
+                       tost_alpha=alpha)
     mean = float(a.mean())
     if n == 1:  # no spread: nothing can be shown either way
         return Verdict("consistent" if abs(mean - t.angle_deg) <= tolerance_deg else "rejected", mean,
-                       0.0, 1, None, None, None, t.angle_deg, t.ci95_deg(), tolerance_deg)
+                       0.0, 1, None, None, None, t.angle_deg, t.ci95_deg(), tolerance_deg, tost_alpha=alpha)
     sd = float(a.std(ddof=1))
     d = mean - t.angle_deg
     se, df = _se_df(sd, n, t)
-    h90, h95 = stats.t.ppf(0.95, df) * se, stats.t.ppf(0.975, df) * se
+    h_tost, h95 = stats.t.ppf(1 - alpha, df) * se, stats.t.ppf(0.975, df) * se
     own = ci95_half_width(sd, n)
-    ci90, ci95 = [d - h90, d + h90], [d - h95, d + h95]
-    if -tolerance_deg < ci90[0] and ci90[1] < tolerance_deg:
+    tost, ci95 = [d - h_tost, d + h_tost], [d - h95, d + h95]
+    if -tolerance_deg < tost[0] and tost[1] < tolerance_deg:
         verdict = "verified"
     elif ci95[0] <= 0 <= ci95[1]:
         verdict = "consistent"
     else:
         verdict = "rejected"
-    return Verdict(verdict, mean, sd, n, [mean - own, mean + own], ci90, ci95, t.angle_deg,
-                   t.ci95_deg(), tolerance_deg)
+    return Verdict(verdict, mean, sd, n, [mean - own, mean + own], tost, ci95, t.angle_deg,
+                   t.ci95_deg(), tolerance_deg, tost_alpha=alpha)
 
 
 def seeds_for_equivalence(sd_deg: float, tolerance_deg: float, target: Target | None = None,
-                          power: float = POWER, most: int = 100_000) -> int:
+                          power: float = POWER, most: int = 100_000, alpha: float = ALPHA) -> int:
     """The fewest seeds with which a calibration whose true mean is the target is verified
-    with probability ``power`` (TOST at 5 %: (t_0.95 + t_power) se <= tolerance); ``most``
-    when even that many do not suffice (the target's own uncertainty can make it so).
+    with probability ``power`` (TOST at ``alpha``: (t_(1-alpha) + t_power) se <= tolerance);
+    ``most`` when even that many do not suffice (the target's own uncertainty can make it so).
 
     >>> seeds_for_equivalence(0.25, 0.423), seeds_for_equivalence(5.6, 2.0)
     (4, 51)
+    >>> seeds_for_equivalence(0.25, 0.423, alpha=sequential_alpha(1))
+    5
     """
     t = target or Target(0.0)
-    z = stats.norm.ppf(0.95) + stats.norm.ppf(power)
+    z = stats.norm.ppf(1 - alpha) + stats.norm.ppf(power)
     floor = 0.0 if t.exact else t.sd_deg / math.sqrt(t.n)  # the target's own SE: n cannot beat it
     if z * floor >= tolerance_deg:
         return most
@@ -318,7 +369,7 @@ def seeds_for_equivalence(sd_deg: float, tolerance_deg: float, target: Target | 
     n = max(2, int(z**2 * sd_deg**2 / max(tolerance_deg**2 / 1.0 - (z * floor) ** 2, 1e-300) * 0.9))
     def enough(m):
         se, df = _se_df(sd_deg, m, t)
-        return (stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se <= tolerance_deg
+        return (stats.t.ppf(1 - alpha, df) + stats.t.ppf(power, df)) * se <= tolerance_deg
 
     while n <= most:
         if enough(n):
@@ -345,12 +396,13 @@ def seeds_for_half_width(sd_deg: float, half_width_deg: float, most: int = 100_0
     return min(n, most)
 
 
-def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: float = POWER) -> float:
-    """The smallest tolerance that ``n`` seeds verify with probability ``power``."""
+def resolvable_deg(sd_deg: float, n: int, target: Target | None = None, power: float = POWER,
+                   alpha: float = ALPHA) -> float:
+    """The smallest tolerance that ``n`` seeds verify with probability ``power`` (TOST at ``alpha``)."""
     if n < 2:
         return math.inf
     se, df = _se_df(sd_deg, n, target or Target(0.0))
-    return float((stats.t.ppf(0.95, df) + stats.t.ppf(power, df)) * se)
+    return float((stats.t.ppf(1 - alpha, df) + stats.t.ppf(power, df)) * se)
 
 
 def best_attempt(attempts: Sequence[Mapping], target: float,

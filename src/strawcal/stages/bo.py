@@ -19,8 +19,10 @@ The classical chain spends about 44 simulations. Here:
    verification seeds, at most ``campaign.bo_max_verify`` and the budget left; the end of
    the budget is kept for one such set), run one batch at a time and stopped early once
    the mean is clearly off; a ``verified`` verdict (the 90 % CI of mean - target inside
-   +-tol) stops the search, and after a first set, one the budget left cannot fill to the
-   config's verification seeds is not started. Of several sets the summary stands by the best
+   +-tol; the j-th set at ``strawcal.verdict.sequential_alpha(j)``, 2.5, 0.83, 0.42 % ...,
+   so that over all its sets the search claims a false ``verified`` at most 5 % of the time,
+   and sized at that level) stops the search, and after a first set, one the budget left
+   cannot fill to the config's verification seeds is not started. Of several sets the summary stands by the best
    (``strawcal.verdict.best_attempt``: verdict, then heaps, then the mean nearest the target)
    and lists them all. When the noise makes the tolerance unresolvable by the largest
    set, the search says so and what that set resolves, and every verification reports its
@@ -53,6 +55,7 @@ from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
 from ..verdict import (
+    ALPHA,
     Target,
     best_attempt,
     heap_angles,
@@ -60,6 +63,7 @@ from ..verdict import (
     resolvable_deg,
     resolve_target,
     seeds_for_equivalence,
+    sequential_alpha,
     verdict_of_runs,
 )
 from .artifacts import BOSummary, Optimum, PBSummary
@@ -75,14 +79,15 @@ from .common import (
 
 
 def verification_design(sigma_n: float, tol: float, max_verify: int, min_seeds: int = 1,
-                        target: Target | None = None) -> dict[str, Any]:
+                        target: Target | None = None, alpha: float = ALPHA) -> dict[str, Any]:
     """How many fresh seeds verify a candidate whose true mean is the target with power 0.8
-    (the equivalence test of ``strawcal.verdict``), and the smallest tolerance the largest
-    allowed set (``max_verify``) verifies at this noise."""
-    need = max(min_seeds, seeds_for_equivalence(sigma_n, tol, target, most=100_000))
+    (the equivalence test of ``strawcal.verdict`` at ``alpha``), and the smallest tolerance
+    the largest allowed set (``max_verify``) verifies at this noise."""
+    need = max(min_seeds, seeds_for_equivalence(sigma_n, tol, target, most=100_000, alpha=alpha))
     return {"noise_sd_deg": sigma_n, "tolerance_deg": tol, "seeds_needed": int(need),
-            "max_verify": int(max_verify), "resolvable_deg": resolvable_deg(sigma_n, max_verify, target),
-            "rule": "TOST at 5 % with power 0.8 at a true difference of 0"}
+            "max_verify": int(max_verify),
+            "resolvable_deg": resolvable_deg(sigma_n, max_verify, target, alpha=alpha),
+            "alpha": alpha, "rule": f"TOST at {100 * alpha:.3g} % with power 0.8 at a true difference of 0"}
 
 
 def pooled_replicate_sd(x: np.ndarray, y: np.ndarray) -> tuple[float | None, int]:
@@ -160,8 +165,9 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                                 f"partly standing lump); see {failed_dir(out_dir) / 'history.csv'}")
         gp = fit_noisy_gp(X, y, seed)
         sigma_n = noise_sd(gp)
+        alpha = sequential_alpha(len(attempts) + 1)  # the level of the next verification set
         design = verification_design(sigma_n, tol, max_verify, config.campaign.verification_seeds,
-                                     config.target())
+                                     config.target(), alpha)
         if design["seeds_needed"] > max_verify and not warned:
             warned = True
             log(f"  noise sd {sigma_n:.2f} deg: a verified mean within +-{tol:.2f} deg needs about "
@@ -208,7 +214,7 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
                     break
             angles = np.array(heap_angles(res))
             if angles.size:
-                v = verdict_of_runs(res, config.target(), tol)
+                v = verdict_of_runs(res, config.target(), tol, alpha)
                 mean, sd = v.mean_angle_deg, v.sd_angle_deg
                 attempt = {"iteration": iteration, "coded": cand.tolist(),
                            "parameters": {f.name: float(v) for f, v in zip(space.factors, space.to_natural(cand[None, :])[0], strict=True)},
@@ -295,8 +301,9 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
         verification=best, parameters=best["parameters"] if best else None,
         noise={"gp_white_noise_sd_deg": noise_sd(gp), "replicate_pooled_sd_deg": rep_sd,
                "replicate_df": rep_df},
+        # what a lone verification (strawcal verify, at 5 %) of a set would need at this noise
         verification_design=verification_design(noise_sd(gp), tol, max_verify,
-                                                config.campaign.verification_seeds, config.target()),
+                                                config.campaign.verification_seeds, config.target(), ALPHA),
         attempts=attempts, identifiability=ident,
         ranges={f.code: [f.low, f.high] for f in space.factors},
         optimum=Optimum(model="gp", reachable=True, parameters=best["parameters"],

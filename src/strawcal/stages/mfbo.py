@@ -15,7 +15,9 @@ Loop, with the budget in cost units (one run costs its fidelity's cost):
    the centre) is the candidate. When its high-fidelity latent sd is below half the goal
    half-width, it is verified at the high fidelity only, with as many fresh seeds as the
    noise needs for a 95 % CI half-width of ``ci_half_width_deg`` (``seeds_for_half_width``).
-   A verdict of verified or consistent (``strawcal.verdict``) at that width ends the search;
+   A verdict of verified or consistent (``strawcal.verdict``; the j-th set's equivalence at
+   ``sequential_alpha(j)`` = 5 %/(j (j + 1)), so that a false ``verified`` over all sets
+   stays under 5 %) at that width ends the search;
    the runs join the data. Of several sets the summary stands by the best
    (``strawcal.verdict.best_attempt``, those at the goal's width first) and lists them all;
 3. otherwise a batch: the straddle points 1.96 sd - |mu - target| of the high-fidelity
@@ -59,6 +61,7 @@ from ..verdict import (
     require_positive,
     resolve_target,
     seeds_for_half_width,
+    sequential_alpha,
     verdict_of_runs,
 )
 from .artifacts import MFBOSummary, Optimum, out_of_range_sentence
@@ -291,7 +294,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                     n_v = min(max_verify, len(res) + batch)
                     vseeds += [seed + 100_000 + len(history) + i for i in range(batch)]
             angles = np.array(heap_angles(res))
-            v = verdict_of_runs(res, config.target(), tol)
+            v = verdict_of_runs(res, config.target(), tol, sequential_alpha(len(attempts) + 1))
             width = _half_width(angles)
             attempt = {"iteration": iteration, "fidelity": high, "coded": cand.tolist(),
                        "parameters": dict(zip(space.names, map(float, space.to_natural(cand[None, :])[0]),
