@@ -157,6 +157,21 @@ def _half_width(angles: np.ndarray) -> float:
     return ci95_half_width(float(angles.std(ddof=1)), len(angles)) if len(angles) > 1 else math.inf
 
 
+def _clearly_off(angles: np.ndarray, target: float, tol: float) -> bool:
+    """Whether a verification set under way may stop: at least 3 heaps whose mean lies
+    farther than the tolerance and 3 standard errors from the target, with a 95 % half-width
+    under half that distance. The tolerance counts: a mean inside it is never cut short
+    (before 2026-12-25 a tight set 0.3 deg off a +-0.42 deg tolerance was).
+
+    >>> _clearly_off(np.array([42.55, 42.6, 42.65]), 42.3, 0.42), _clearly_off(np.array([42.55, 42.6, 42.65]), 42.3, 0.1)
+    (False, True)
+    """
+    if len(angles) < 3:
+        return False
+    d = abs(float(angles.mean()) - target)
+    return d - tol - 3 * float(angles.std(ddof=1)) / math.sqrt(len(angles)) > 0 and _half_width(angles) < d / 2
+
+
 def _fit(x_low, y_low, x_high, y_high, two: bool, seed: int):
     """(predict, high-fidelity noise sd, rho): co-kriging over two fidelities, else a GP."""
     if two:
@@ -282,9 +297,8 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
                 chunk = vseeds[len(res):len(res) + batch]
                 res += simulate(np.repeat(cand[None, :], len(chunk), axis=0), high, "verify", iteration, chunk)
                 got = np.array(heap_angles(res))
-                if len(got) >= 3 and abs(got.mean() - target) - 3 * got.std(ddof=1) / math.sqrt(len(got)) > 0 \
-                        and _half_width(got) < abs(got.mean() - target) / 2:
-                    break  # clearly off the target
+                if _clearly_off(got, target, tol):
+                    break
                 if len(res) >= n_v:
                     # sized by the model's noise; the set's own scatter says whether it needs more
                     more = (len(got) >= 3 and _half_width(got) > ci_half_width_deg
