@@ -14,6 +14,7 @@ from strawcal.config import load_config
 from strawcal.errors import AnalysisError
 from strawcal.verdict import (
     Target,
+    Verdict,
     equivalence_verdict,
     seeds_for_equivalence,
     sequential_alpha,
@@ -349,3 +350,16 @@ def test_a_search_of_several_sets_claims_a_false_verified_at_most_five_percent_o
     assert equivalence_verdict(sets[0, 0], 42.3, tol, alpha=0.0125).tost_alpha == 0.0125
     with pytest.raises(AnalysisError, match="must lie in"):
         equivalence_verdict(sets[0, 0], 42.3, tol, alpha=0.1)
+
+
+def test_a_summary_written_before_the_levels_loads_with_its_5_percent_interval():
+    """Summaries from before 2026-12-25 name the TOST interval ci90_difference_deg and have no
+    tost_alpha: the report must still read them, as tests at 5 %."""
+    v = equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5)
+    old = {("ci90_difference_deg" if k == "tost_difference_deg" else k): x
+           for k, x in v.to_json().items() if k != "tost_alpha"}
+    back = Verdict.from_json(old)
+    assert back == v and back.tost_alpha == 0.05 and "equivalence tested at" not in back.sentence()
+    later = equivalence_verdict([42.1, 42.5, 42.2, 42.4, 42.3], 42.3, 0.5, alpha=sequential_alpha(2))
+    assert Verdict.from_json(later.to_json()) == later
+    assert later.sentence().endswith("; equivalence tested at 0.833 % (set 2 of a search, 5 %/(2 x 3))")
