@@ -15,9 +15,10 @@ to k x 5 %. Its j-th set is therefore tested at 5 %/(j (j + 1)) (``sequential_al
 many it makes (alpha spending by Bonferroni's inequality), so that whichever set the search
 stands by, a ``verified`` is wrong at most 5 % of the time. Every set started counts, one cut
 short as clearly off too: a rule that skipped sets by their own data would not keep the
-bound. A lone verification (``strawcal verify``) stays at 5 %. ``consistent`` and ``rejected`` keep the 95 % interval of each set: ``consistent`` claims
-only that the data cannot tell the set from the target, and a summary that stands by one of
-several sets says how many it made (``attempts_text``).
+bound. A lone verification (``strawcal verify``) stays at 5 %. ``consistent`` and
+``rejected`` keep the 95 % interval of each set: ``consistent`` claims only that the data
+cannot tell the set from the target, and a summary that stands by one of several sets says
+how many it made (``attempts_text``).
 
 A column that stood (no heap, so no angle) is counted, not dropped unremarked: every
 repetition of the physical test gave a heap, so a set that leaves columns standing does not

@@ -22,9 +22,9 @@ The classical chain spends about 44 simulations. Here:
    +-tol; the j-th set at ``strawcal.verdict.sequential_alpha(j)``, 2.5, 0.83, 0.42 % ...,
    so that over all its sets the search claims a false ``verified`` at most 5 % of the time,
    and sized at that level) stops the search, and after a first set, one the budget left
-   cannot fill to the config's verification seeds is not started. Of several sets the summary stands by the best
-   (``strawcal.verdict.best_attempt``: verdict, then heaps, then the mean nearest the target)
-   and lists them all. When the noise makes the tolerance unresolvable by the largest
+   cannot fill to the config's verification seeds is not started. Of several sets the
+   summary stands by the best (``strawcal.verdict.best_attempt``: verdict, then heaps, then
+   the mean nearest the target) and lists them all. When the noise makes the tolerance unresolvable by the largest
    set, the search says so and what that set resolves, and every verification reports its
    verdict and 95 % interval;
 5. otherwise a batch (as many points as workers) is run: the surface point closest to the
