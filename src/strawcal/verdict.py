@@ -13,9 +13,9 @@ set, so a 5 % test per set would let k sets claim a false ``verified`` with a ch
 to k x 5 %. Its j-th set is therefore tested at 5 %/(j (j + 1)) (``sequential_alpha``: 2.5,
 0.83, 0.42, 0.25 % ...), levels that sum to 5 % (1 - 1/(k + 1)) over k sets, under 5 % however
 many it makes (alpha spending by Bonferroni's inequality), so that whichever set the search
-stands by, a ``verified`` is wrong at most 5 % of the time. Every set started counts, one cut
-short as clearly off too: a rule that skipped sets by their own data would not keep the
-bound. A lone verification (``strawcal verify``) stays at 5 %. ``consistent`` and
+stands by, a ``verified`` is wrong at most 5 % of the time. Every set with a heap counts, one
+cut short as clearly off too: a rule that skipped sets by their own data would not keep the
+bound (a BO set of no heap at all, which no test could verify, leaves its level to the next). A lone verification (``strawcal verify``) stays at 5 %. ``consistent`` and
 ``rejected`` keep the 95 % interval of each set: ``consistent`` claims only that the data
 cannot tell the set from the target, and a summary that stands by one of several sets says
 how many it made (``attempts_text``).

@@ -24,8 +24,8 @@ The classical chain spends about 44 simulations. Here:
    and sized at that level) stops the search, and after a first set, one the budget left
    cannot fill to the config's verification seeds is not started. Of several sets the
    summary stands by the best (``strawcal.verdict.best_attempt``: verdict, then heaps, then
-   the mean nearest the target) and lists them all. When the noise makes the tolerance unresolvable by the largest
-   set, the search says so and what that set resolves, and every verification reports its
+   the mean nearest the target) and lists them all. When the noise makes the tolerance
+   unresolvable by the largest set, the search says so and what that set resolves, and every verification reports its
    verdict and 95 % interval;
 5. otherwise a batch (as many points as workers) is run: the surface point closest to the
    measured values (to firm it up), then points
