@@ -204,6 +204,12 @@ CASES = [
       "python:strawcal.standin:paper_response", "--name", "{d}/c10"], 5, "name the cheap one first: quick,standard"),
     (["calibrate", "--method", "mfbo", "--fidelities", "quick,standard", "--ci-half-width", "0", "--backend",
       "python:strawcal.standin:paper_response", "--name", "{d}/c11"], 5, "--ci-half-width 0.0 must be a positive"),
+    (["calibrate", "--budget", "5", "--backend", "python:strawcal.standin:paper_response",
+      "--name", "{d}/c13"], 5, "the initial design needs 6 and one verification 3; give --budget 9 or more"),
+    (["calibrate", "--method", "mfbo", "--fidelities", "quick,standard", "--costs", "quick=1,standard=38",
+      "--budget", "100", "--factors", "G", "--backend", "python:strawcal.standin:paper_response",
+      "--name", "{d}/c14"], 5, "(4 quick runs and 3 standard runs, cost 118) and the smallest verification "
+     "(2 standard runs, cost 76); give --budget 194 or more"),
     (["calibrate", "--method", "mfbo", "--fidelities", "quick,standard", "--tolerance-percent", "0",
       "--backend", "python:strawcal.standin:paper_response", "--name", "{d}/c12"], 5,
      "--tolerance-percent 0.0 must be a positive"),

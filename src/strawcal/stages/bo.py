@@ -122,7 +122,8 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     n_init = n_init or k + 2
     if budget < n_init + 1 + config.campaign.verification_seeds:
         raise AnalysisError(f"a budget of {budget} simulations is too small: the initial design "
-                            f"needs {n_init + 1} and one verification {config.campaign.verification_seeds}")
+                            f"needs {n_init + 1} and one verification {config.campaign.verification_seeds}; "
+                            f"give --budget {n_init + 1 + config.campaign.verification_seeds} or more")
     measured = {f.code for f in space.factors if f.code in config.measured}
     ref, weights = reference_point(space, measured)
     rng_seed = seed

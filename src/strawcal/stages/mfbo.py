@@ -194,6 +194,26 @@ def mfbo_evaluators(evaluator: Evaluator, fidelities: list[str]) -> dict[str, Ev
     return {f: evaluator.at_fidelity(f, shared_packings=False) for f in fidelities}
 
 
+def _check_budget(budget: float, n_init: int, low: str, high: str, costs: dict[str, float]) -> None:
+    """Refuse a budget that cannot pay for the initial design and the smallest verification
+    (2 runs at ``high``) before any run: the initial runs would spend it and stop unverified.
+
+    >>> _check_budget(200, 4, "quick", "standard", {"quick": 1, "standard": 38})
+    >>> _check_budget(100, 4, "quick", "standard", {"quick": 1, "standard": 38})
+    Traceback (most recent call last):
+    ...
+    strawcal.errors.AnalysisError: --budget 100 cannot pay for the initial design (4 quick runs and 3 standard runs, cost 118) and the smallest verification (2 standard runs, cost 76); give --budget 194 or more
+    """
+    runs = {high: n_init} if low == high else {low: n_init, high: 3}
+    initial = sum(n * costs[f] for f, n in runs.items())
+    least = initial + 2 * costs[high]
+    if budget < least:
+        raise AnalysisError(f"--budget {budget:g} cannot pay for the initial design ("
+                            + " and ".join(f"{n} {f} runs" for f, n in runs.items())
+                            + f", cost {initial:g}) and the smallest verification (2 {high} runs, cost "
+                            f"{2 * costs[high]:g}); give --budget {math.ceil(least)} or more")
+
+
 @atomic_stage
 def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *, factors: list[str],
              costs: dict[str, float], space: ParameterSpace | None = None, target: float | None = None,
@@ -219,6 +239,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     seed = config.campaign.seed if seed is None else int(seed)
     space = (space or config.space).subset(factors)
     k = len(space)
+    _check_budget(budget, k + 3, low, high, costs)
     batch = batch or max(1, evaluators[high].jobs or 2)
     measured = {f.code for f in space.factors if f.code in config.measured}
     ref, weights = reference_point(space, measured)
