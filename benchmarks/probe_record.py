@@ -32,7 +32,8 @@ its F interval and how many heaps each probe needs for a ``--half-width`` interv
 difference at their pooled sd; over the seeds that give a heap in both, the paired
 difference and the Pearson r of their angles; the blow-up counts with Fisher's exact
 test and, over the shared seeds, McNemar's; and the finished columns that gave no heap
-(stood or partly stood) with Fisher's exact test.
+(stood or partly stood) with Fisher's exact test; and the wall per run over the seeds that
+ran without a blow-up in both, medians and the seeds' median ratio.
 ``--rescue-from PROBE RERUNS ...`` judges PROBE with each run that blew up replaced by its
 seed's run in RERUNS (probes of the same parameters, at a smaller step, say): the verdict
 PROBE would have had with the runner's rescue option on, so that the blow-ups' selection of
@@ -162,6 +163,7 @@ def main() -> None:
         print(_paired(*(probes[p] for p in a.compare), *a.compare))
         print(_blow_ups(*(probes[p] for p in a.compare), *a.compare))
         print(_no_heaps(*(probes[p] for p in a.compare), *a.compare))
+        print(_walls(*(probes[p] for p in a.compare), *a.compare))
     if a.rescue_from:
         try:
             print(_rescued(a.rescue_from, probes, target, tol, a.half_width))
@@ -478,6 +480,25 @@ def _blow_ups(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> st
         if only + only_ref:
             text += f" (McNemar's exact p = {stats.binomtest(only, only + only_ref).pvalue:.2f})"
     return text
+
+
+def _walls(runs: list[dict], ref: list[dict], name: str, ref_name: str) -> str:
+    """The two probes' wall per run over the seeds that ran without a blow-up in both: the
+    medians and the median of the seeds' ratios with its range. Runs of other days shared
+    the cores with other loads, so the step count (``fill_share.py``) is the firmer figure
+    of a step's cost."""
+    def walls(rs: list[dict]) -> dict:
+        return {r["seed"]: float(r["wall_time_s"]) for r in rs if r["wall_time_s"] and not _blown([r])}
+
+    mine, theirs = walls(runs), walls(ref)
+    pairs = [(w, theirs[seed]) for seed, w in mine.items() if seed in theirs]
+    if not pairs:
+        return f"{name} against {ref_name}, wall: no seed ran without a blow-up in both"
+    ratios = [x / y for x, y in pairs]
+    return (f"{name} against {ref_name}, wall over the {len(pairs)} seeds that ran without a blow-up in both: median "
+            f"{statistics.median(x for x, _ in pairs):.0f} s against {statistics.median(y for _, y in pairs):.0f} s "
+            f"a run, the seeds' ratio {statistics.median(ratios):.2f} at the median "
+            f"({min(ratios):.2f}-{max(ratios):.2f})")
 
 
 def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float, half_width: float) -> str:

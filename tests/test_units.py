@@ -347,6 +347,40 @@ def _write_record(path, rows):
     return path
 
 
+def test_fill_share_counts_the_fill_and_the_step_ratio(tmp_path):
+    """``benchmarks/fill_share.py``: the fill's share of the steps and loop time from the Loop
+    lines before the settled fill, and for a run with a fill step of its own the steps taken
+    over those its simulated time takes at its main step; a run still going is left out."""
+    import json
+    import subprocess
+    import sys
+
+    def run(name, fill, rest, result):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "log.liggghts").write_text(
+            f"Loop time of {fill[0]} on 1 procs for {fill[1]} steps with 100 atoms\n"
+            "STRAWCAL phase=settled top=0.1\n"
+            f"Loop time of {rest[0]} on 1 procs for {rest[1]} steps with 100 atoms\n")
+        if result is not None:
+            (d / "result.json").write_text(json.dumps(result))
+
+    # 1,000 fill steps at 2e-5 s and 3,000 at 1e-5 s: 0.05 s, which takes 5,000 at 1e-5 s
+    run("a", (30.0, 1000), (70.0, 3000), {"fill_timestep_s": 2e-5, "timestep_s": 1e-5, "simulated_time_s": 0.05})
+    run("b", (20.0, 1000), (80.0, 4000), {"fill_timestep_s": 2e-5, "timestep_s": 1e-5, "simulated_time_s": 0.06})
+    run("c", (50.0, 2000), (50.0, 2000), {"fill_timestep_s": None, "timestep_s": 1e-5, "simulated_time_s": 0.04})
+    run("still", (50.0, 2000), (50.0, 2000), None)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "fill_share.py"
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "a: fill 1000 of 4000 steps (25.0 %), 30 of 100 s of loop time (30.0 %); 0.800 times" in r.stdout, r.stdout
+    assert "c: fill 2000 of 4000 steps (50.0 %), 50 of 100 s of loop time (50.0 %)\n" in r.stdout, r.stdout
+    assert "still:" not in r.stdout and "over 3 runs: the fill takes 30.8 % of the steps and 33.3 %" in r.stdout
+    half = __import__("scipy").stats.t.ppf(0.975, 1) * np.std([0.8, 5 / 6], ddof=1) / 2 ** 0.5
+    assert (f"over 2 runs with a fill step of their own: 0.817 times the steps (range 0.800-0.833, 95 % CI of "
+            f"the mean {0.8 + 1 / 60 - half:.3f}-{0.8 + 1 / 60 + half:.3f})") in r.stdout, r.stdout
+
+
 def test_probe_record_trend_finds_the_value_that_meets_the_target_on_a_known_line(tmp_path):
     """``probe_record.py --trend G``: heaps on 30 + 100 G +- 1 deg at three levels (the default
     0.06 one given by no parameter at all) put the target 42.3 deg at G = 0.123; a partly
@@ -424,7 +458,7 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
             run("other", 3, "ok", 50.0, params="jkr_surface_energy=0.2"),
             run("rescued", 4, "ok", 44.0, wall=1500, reason="rescued at 0.1 of the Rayleigh time after: x"),
             run("more", 5, "ok", 43.0), run("more", 6, "ok", 39.0),
-            run("again", 1, "ok", 40.5), run("again", 2, "ok", 44.0), run("again", 3, "ok", 49.0)]
+            run("again", 1, "ok", 40.5), run("again", 2, "ok", 44.0, wall=500), run("again", 3, "ok", 49.0)]
     record = _write_record(tmp_path / "rec.csv", rows)
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "probe_record.py"
 
@@ -444,6 +478,8 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     p = __import__("scipy").stats.fisher_exact([[1, 3], [2, 2]]).pvalue
     assert f"small against base, blown up: 1 of 4 runs against 2 of 4 (Fisher's exact p = {p:.2f}); over the 4 " \
         "seeds run in both, 0 blew up in small only and 1 in base only (McNemar's exact p = 1.00)" in r.stdout
+    assert ("small against base, wall over the 2 seeds that ran without a blow-up in both: median 1000 s "
+            "against 1000 s a run") in r.stdout, r.stdout
     assert "base with its blow-ups rerun: 4 runs (ok 3, unstable 1)" in r.stdout, r.stdout
     assert "reruns in place of blow-ups: 1; seeds 3 from small; blow-ups without a rerun: 1 (seeds 4)" in r.stdout
     assert "heaps 40.00, 42.00, 50.00\n" in r.stdout and "wall per run 300-2300 s" in r.stdout, r.stdout
@@ -453,6 +489,7 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     assert "seeds 3 from small; seeds 4 from rescued\n" in r.stdout and "wall per run 1000-2300 s" in r.stdout, r.stdout
     r = probe_record("--compare", "base", "other")
     assert r.returncode == 0 and "0 seeds a heap in both, no paired interval" in r.stdout, r.stdout
+    assert "base against other, wall: no seed ran without a blow-up in both" in r.stdout, r.stdout
     r = probe_record("--rescue-from", "base", "other")
     assert r.returncode == 2 and "other has other parameters than base (jkr_surface_energy=0.2 against " \
         "jkr_surface_energy=0.12)" in r.stderr and "Traceback" not in r.stderr, r.stderr
@@ -472,6 +509,9 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     pearson = __import__("scipy").stats.pearsonr([41, 45, 50], [40.5, 44, 49])
     assert ("over the 3 seeds a heap in both (1, 2, 3), paired" in r.stdout and f"Pearson r = "
             f"{pearson.statistic:+.2f} (p = {pearson.pvalue:.2f})" in r.stdout), r.stdout
+    # walls 1000, 1000, 2000 s against 1000, 500, 1000 s: the seeds' ratios 1, 2, 2
+    assert ("wall over the 3 seeds that ran without a blow-up in both: median 1000 s against 1000 s a run, the "
+            "seeds' ratio 2.00 at the median (1.00-2.00)") in r.stdout, r.stdout
     for pool, why in (("small+rescued", "small+rescued: seed 4 is in more than one of small, rescued"),
                       ("base+other", "base+other: other has other parameters than base"),
                       ("base+nope", "no probe 'nope' in the record")):
