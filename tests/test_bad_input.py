@@ -103,6 +103,9 @@ CASES = [
      "campaign.flank_band_low = 0.8 must lie below campaign.flank_band_high = 0.8"),
     (["measure", "{d}/pile.png", "--mm-per-px", "1", "--reference-mm", "9"], 2, "not both"),
     (["measure", "{d}/pile.png", "--mm-per-px", "nan"], 2, "--mm-per-px nan must be a positive finite"),
+    # a bad scale is named before the image is judged, which would hide it
+    (["measure", "{d}/uniform.png", "--mm-per-px", "-1"], 2, "--mm-per-px -1.0 must be a positive finite"),
+    (["measure", "{d}/tiny.png", "--reference-mm", "0"], 2, "--reference-mm 0.0 must be a positive finite"),
     (["measure", "{d}/pile.png", "{d}/pile_copy.png"], 2, "pile_copy.png is the same photo as"),
     (["measure", "{d}/pile.png", "{d}/uniform.png"], 4, "uniform.png: the image is (nearly) uniform"),
     (["measure", "{d}/pile.png", "{d}/other/pile.png", "--overlay", "{d}/emptydir"], 2,

@@ -159,6 +159,9 @@ def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = 
         raise InputError(f"polarity {polarity!r} unknown; use 'auto', 'dark' or 'light'")
     if not (0.0 <= band[0] < band[1] <= 1.0):
         raise InputError(f"height band {band} must satisfy 0 <= low < high <= 1")
+    for option, value in (("--reference-mm", reference_mm), ("--mm-per-px", mm_per_px)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{option} {value} must be a positive finite number")
     gray = to_gray(np.asarray(img))
     if roi is not None:
         x, y, w, h = roi
@@ -171,9 +174,6 @@ def extract_profile(img: np.ndarray, *, roi: tuple[int, int, int, int] | None = 
                                "profile extractor needs at least 16x16 px; use a larger image or --roi")
     if int(gray.max()) - int(gray.min()) < 10:
         raise MeasurementError("the image is (nearly) uniform: there is no pile to measure")
-    for option, value in (("--reference-mm", reference_mm), ("--mm-per-px", mm_per_px)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise InputError(f"{option} {value} must be a positive finite number")
     if reference_mm is not None:
         mm_per_px = reference_mm / gray.shape[1]
 
