@@ -46,6 +46,7 @@ def files(tmp_path_factory):
     t6.assign(angle2=t6["angle"]).rename(columns={"angle2": "angle"}).to_csv(d / "two_angles.csv", index=False)
     (d / "fr_twice.csv").write_text("angle_deg, angle_deg\n30,31\n")
     (d / "part.toml").write_text("[campaign]\nname = \"part\"\n")
+    (d / "broken.toml").write_text("[campaign\n")
     (d / "short.toml").write_text('[particles]\nclasses = [{name = "fines", mass_percent = 100, '
                                   'mean_length_mm = 1, hollow_fraction = 0}]\n')  # a 2-sphere chain is 6.1 mm
     import cv2
@@ -241,6 +242,9 @@ CASES = [
     (["predict", "{d}/p/model.pt", "--csv", "{d}/twice_g.csv"], 2, "--csv {d}/twice_g.csv: column 'G' is given twice"),
     (["lab", "{d}/fr.csv", "--into", "{d}/part.toml"], 2,
      "the measured values would make an invalid config, so nothing was written"),
+    (["lab", "{d}/fr.csv", "--into", "{d}/broken.toml"], 2,  # named, not its check copy
+     "--into {d}/broken.toml is not a valid config as it stands, so nothing was written: "
+     "{d}/broken.toml is not valid TOML"),
     (["materials", "list", "--db", "{d}/nodir/m.sqlite"], 2, "does not exist"),
     (["materials", "list", "--db", "{d}/emptydir"], 2, "is a directory"),
     (["materials", "show", "wheat_straw", "--db", "{d}/none.sqlite"], 2, "no material database"),

@@ -78,7 +78,9 @@ def _numeric(df: pd.DataFrame, cols: list[str], path: Path) -> pd.DataFrame:
         vals = pd.to_numeric(df[c], errors="coerce")
         bad = np.flatnonzero(vals.isna().to_numpy())
         if bad.size:
-            raise InputError(f"{path}: column {c!r} line {bad[0] + 2}: {df[c].iloc[bad[0]]!r} is not a number")
+            cell = df[c].iloc[bad[0]]
+            what = "the cell is empty" if pd.isna(cell) else f"{cell!r} is not a number"
+            raise InputError(f"{path}: column {c!r} line {bad[0] + 2}: {what}; give a number")
         df[c] = vals
     return df
 
@@ -260,6 +262,11 @@ def write_into_config(path: str | Path, summaries: list[Summary]) -> dict[tuple[
         text = target.read_text()
     except OSError as exc:
         raise ConfigError(f"--into {path}: cannot be read ({exc.strerror})") from None
+    try:
+        load_config(target)
+    except ConfigError as exc:
+        raise ConfigError(f"--into {path} is not a valid config as it stands, so nothing was written: "
+                          f"{exc}") from None
     updates = values_for_config(summaries)
     if not updates:
         raise ConfigError("none of these measurements is a config value (moisture content is "
@@ -273,7 +280,7 @@ def write_into_config(path: str | Path, summaries: list[Summary]) -> dict[tuple[
             load_config(check)
         except ConfigError as exc:
             raise ConfigError(f"--into {path}: the measured values would make an invalid config, so "
-                              f"nothing was written: {exc}") from None
+                              f"nothing was written: {str(exc).replace(str(check), str(target))}") from None
     except OSError as exc:
         raise ConfigError(f"--into {path}: its folder is not writable ({exc.strerror})") from None
     finally:
