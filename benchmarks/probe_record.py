@@ -353,9 +353,16 @@ def _cost(sd: float, n_heaps: int, n_runs: int, walls: list[float], half_width: 
     return text
 
 
+def _rescue(r: dict) -> bool:
+    """Whether the run blew up at the deck asked for and the runner ran it again at a smaller
+    step (``rescue_timestep_rayleigh_fraction``, or the run's own step after its fill's)."""
+    return str(r.get("reason") or "").startswith("rescued at")
+
+
 def _blown(runs: list[dict]) -> int:
-    """How many of the runs blew up (recorded ``unstable``)."""
-    return sum(r["status"] == "unstable" for r in runs)
+    """How many of the runs blew up at the deck asked for: recorded ``unstable``, or rescued
+    by a rerun at a smaller step (the rerun's heap counts as the seed's)."""
+    return sum(r["status"] == "unstable" or _rescue(r) for r in runs)
 
 
 def _no_heap(runs: list[dict]) -> int:
@@ -373,8 +380,11 @@ def _rates(runs: list[dict]) -> str:
         return f"{k} of {n} ({100 * ci.low:.0f}-{100 * ci.high:.0f} %)"
     no_heap = _no_heap(runs)
     blown = _blown(runs)
+    rescued = sum(map(_rescue, runs))
     return (f"no heap (stood or partly stood): {share(no_heap, no_heap + len(heaps_of(runs)))} of the finished "
-            f"columns; blown up: {share(blown, len(runs))} of the runs (Clopper-Pearson 95 % CIs)")
+            f"columns; blown up: {share(blown, len(runs))} of the runs"
+            + (f", {rescued} of them rescued by a rerun at a smaller step" if rescued else "")
+            + " (Clopper-Pearson 95 % CIs)")
 
 
 def _compared(heaps: list[float], ref: list[float], name: str, ref_name: str, half_width: float) -> str:
@@ -522,7 +532,7 @@ def _rescued(names: list[str], probes: dict[str, list[dict]], target, tol: float
             rerun = next((x for p in others for x in probes[p] if x["seed"] == r["seed"] and x["status"] != "unstable"),
                          None)
             if rerun is not None:  # its cost is both attempts' (a rescued run's wall has both)
-                both = (rerun,) if rerun["reason"].startswith("rescued at") else (r, rerun)
+                both = (rerun,) if _rescue(rerun) else (r, rerun)
                 walls = [float(x["wall_time_s"]) for x in both if x["wall_time_s"]]
                 merged.append({**rerun, "wall_time_s": sum(walls) if walls else rerun["wall_time_s"]})
                 swapped.append(rerun)

@@ -487,6 +487,7 @@ def test_probe_record_pairs_seeds_and_fills_blow_ups_from_reruns(tmp_path):
     assert "wall per run 300-2300 s; 1.3 h in all (0.6 h two at a time), 1533 s a heap" in r.stdout, r.stdout
     r = probe_record("--rescue-from", "base", "small", "rescued")  # a rescue's wall already has both attempts
     assert "seeds 3 from small; seeds 4 from rescued\n" in r.stdout and "wall per run 1000-2300 s" in r.stdout, r.stdout
+    assert "blown up: 1 of 4 (1-81 %) of the runs, 1 of them rescued by a rerun at a smaller step" in r.stdout, r.stdout
     r = probe_record("--compare", "base", "other")
     assert r.returncode == 0 and "0 seeds a heap in both, no paired interval" in r.stdout, r.stdout
     assert "base against other, wall: no seed ran without a blow-up in both" in r.stdout, r.stdout
