@@ -45,9 +45,12 @@ def shares(log: Path) -> tuple[float, int, float, int] | None:
 
 def step_ratio(result: Path, steps: int) -> float | None:
     """``steps`` over the steps of the run's simulated time at its main step, or None where
-    the run had no fill step of its own."""
+    the run had no fill step of its own (a run whose fill blew up at its own step and was run
+    again at the main step throughout keeps the rerun: its fill step is the main one)."""
     r = json.loads(result.read_text())
     if not r.get("fill_timestep_s") or not r.get("timestep_s") or not r.get("simulated_time_s"):
+        return None
+    if r["fill_timestep_s"] <= r["timestep_s"]:
         return None
     return steps / (r["simulated_time_s"] / r["timestep_s"])
 

@@ -369,13 +369,16 @@ def test_fill_share_counts_the_fill_and_the_step_ratio(tmp_path):
     run("a", (30.0, 1000), (70.0, 3000), {"fill_timestep_s": 2e-5, "timestep_s": 1e-5, "simulated_time_s": 0.05})
     run("b", (20.0, 1000), (80.0, 4000), {"fill_timestep_s": 2e-5, "timestep_s": 1e-5, "simulated_time_s": 0.06})
     run("c", (50.0, 2000), (50.0, 2000), {"fill_timestep_s": None, "timestep_s": 1e-5, "simulated_time_s": 0.04})
+    # a fill that blew up at its own step and ran again at the main step throughout: no own step
+    run("d", (50.0, 2000), (50.0, 2000), {"fill_timestep_s": 1e-5, "timestep_s": 1e-5, "simulated_time_s": 0.04})
     run("still", (50.0, 2000), (50.0, 2000), None)
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "fill_share.py"
     r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "a: fill 1000 of 4000 steps (25.0 %), 30 of 100 s of loop time (30.0 %); 0.800 times" in r.stdout, r.stdout
     assert "c: fill 2000 of 4000 steps (50.0 %), 50 of 100 s of loop time (50.0 %)\n" in r.stdout, r.stdout
-    assert "still:" not in r.stdout and "over 3 runs: the fill takes 30.8 % of the steps and 33.3 %" in r.stdout
+    assert "d: fill 2000 of 4000 steps (50.0 %), 50 of 100 s of loop time (50.0 %)\n" in r.stdout, r.stdout
+    assert "still:" not in r.stdout and "over 4 runs: the fill takes 35.3 % of the steps and 37.5 %" in r.stdout
     half = __import__("scipy").stats.t.ppf(0.975, 1) * np.std([0.8, 5 / 6], ddof=1) / 2 ** 0.5
     assert (f"over 2 runs with a fill step of their own: 0.817 times the steps (range 0.800-0.833, 95 % CI of "
             f"the mean {0.8 + 1 / 60 - half:.3f}-{0.8 + 1 / 60 + half:.3f})") in r.stdout, r.stdout
