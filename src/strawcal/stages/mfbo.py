@@ -127,6 +127,7 @@ class CoKriging:
 
 
 EDGE_RADIUS = 0.15  # coded distance within which a high-fidelity run measured a point
+N_INIT_HIGH = 3  # initial design points also run at the high fidelity (two fidelities)
 
 
 def _out_of_range(predict, space: ParameterSpace, target: float, tol: float, seed: int) -> dict[str, Any] | None:
@@ -204,7 +205,7 @@ def _check_budget(budget: float, n_init: int, low: str, high: str, costs: dict[s
     ...
     strawcal.errors.AnalysisError: --budget 100 cannot pay for the initial design (4 quick runs and 3 standard runs, cost 118) and the smallest verification (2 standard runs, cost 76); give --budget 194 or more
     """
-    runs = {high: n_init} if low == high else {low: n_init, high: 3}
+    runs = {high: n_init} if low == high else {low: n_init, high: N_INIT_HIGH}
     initial = sum(n * costs[f] for f, n in runs.items())
     least = initial + 2 * costs[high]
     if budget < least:
@@ -267,7 +268,7 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     init = qmc.scale(qmc.LatinHypercube(k, seed=seed).random(k + 3), -1, 1)
     if low != high:
         simulate(init, low, "initial", 0)
-    simulate(init[:3] if low != high else init, high, "initial", 0)
+    simulate(init[:N_INIT_HIGH] if low != high else init, high, "initial", 0)
     out_of_range: dict[str, Any] | None = None
     attempts: list[dict[str, Any]] = []
     iteration, predict, sigma_h, rho = 0, None, None, 1.0
