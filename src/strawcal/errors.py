@@ -18,6 +18,13 @@ class ConfigError(StrawcalError):
     exit_code = 2
 
 
+class OptionError(ConfigError):
+    """Raised when a command-line option's value breaks a rule that a stage checks (``--target``,
+    ``--budget``, ``--tolerance-percent``): bad input, so the exit code of click's own option
+    errors, not an analysis that failed.
+    """
+
+
 class InputError(StrawcalError):
     """Raised when an input file (responses CSV, image, dump, lab data) is unusable."""
 

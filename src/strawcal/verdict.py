@@ -56,7 +56,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from scipy import stats
 
-from .errors import AnalysisError
+from .errors import AnalysisError, OptionError
 from .geometric import wall_flanks
 
 VERDICTS = ("verified", "consistent", "rejected")
@@ -140,8 +140,8 @@ def resolve_target(default: float, given: float | None) -> float:
     """
     t = default if given is None else given
     if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or not 1 <= t <= 89:
-        raise AnalysisError(f"--target {t!r} must be an angle of repose in degrees, from 1 to 89 "
-                            "(e.g. 42.3)")
+        raise OptionError(f"--target {t!r} must be an angle of repose in degrees, from 1 to 89 "
+                          "(e.g. 42.3)")
     return float(t)
 
 
@@ -152,7 +152,20 @@ def require_positive(flag: str, value: float, example: str) -> float:
     2.0
     """
     if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
-        raise AnalysisError(f"{flag} {value!r} must be a positive number, e.g. {example}")
+        raise OptionError(f"{flag} {value!r} must be a positive number, e.g. {example}")
+    return float(value)
+
+
+def require_tolerance_percent(value: float) -> float:
+    """A ``--tolerance-percent``: the rule of ``campaign.tolerance_percent``, (0, 50] % of the
+    target, for every command that takes one.
+
+    >>> require_tolerance_percent(1)
+    1.0
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and 0 < value <= 50):
+        raise OptionError(f"--tolerance-percent {value!r} must lie in (0, 50] % of the target, e.g. 1")
     return float(value)
 
 

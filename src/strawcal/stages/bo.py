@@ -50,7 +50,7 @@ from ..analysis.models import pure_error
 from ..analysis.optimize import parameter_intervals, profiles, target_family
 from ..campaign import Evaluator
 from ..config import Config
-from ..errors import AnalysisError
+from ..errors import AnalysisError, OptionError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp as fit_noisy_gp
 from ..surrogate.gp import latent_predict, noise_sd
@@ -59,7 +59,7 @@ from ..verdict import (
     Target,
     best_attempt,
     heap_angles,
-    require_positive,
+    require_tolerance_percent,
     resolvable_deg,
     resolve_target,
     seeds_for_equivalence,
@@ -121,9 +121,9 @@ def run_bo(config: Config, out_dir: Path, evaluator: Evaluator, *, factors: list
     batch = batch or max(1, evaluator.jobs or 2)
     n_init = n_init or k + 2
     if budget < n_init + 1 + config.campaign.verification_seeds:
-        raise AnalysisError(f"a budget of {budget} simulations is too small: the initial design "
-                            f"needs {n_init + 1} and one verification {config.campaign.verification_seeds}; "
-                            f"give --budget {n_init + 1 + config.campaign.verification_seeds} or more")
+        raise OptionError(f"a budget of {budget} simulations is too small: the initial design "
+                          f"needs {n_init + 1} and one verification {config.campaign.verification_seeds}; "
+                          f"give --budget {n_init + 1 + config.campaign.verification_seeds} or more")
     measured = {f.code for f in space.factors if f.code in config.measured}
     ref, weights = reference_point(space, measured)
     rng_seed = seed
@@ -373,7 +373,7 @@ def run_bo_stage(config: Config, campaign_dir: Path, evaluator: Evaluator, *, ou
     factors = factors or config.campaign.bo_factors.split(",")
     target = resolve_target(config.campaign.target_angle_deg, target)
     if tolerance_percent is not None:
-        require_positive("--tolerance-percent", tolerance_percent, "1")
+        require_tolerance_percent(tolerance_percent)
     return run_bo(config, out or d / "bo", evaluator, factors=factors, space=space, target=target,
                   budget=budget or config.campaign.bo_budget,
                   tolerance_percent=tolerance_percent or config.campaign.bo_tolerance_percent,

@@ -18,7 +18,7 @@ from ..analysis.optimize import closest_to, in_region, profiles, target_family
 from ..campaign import Evaluator
 from ..config import Config
 from ..design.doe import central_composite, rotatable_alpha
-from ..errors import AnalysisError
+from ..errors import AnalysisError, OptionError
 from ..responses import read_responses
 from ..space import ParameterSpace
 from ..verdict import resolve_target
@@ -117,14 +117,14 @@ def run_ccd(config: Config, out_dir: Path, *, steepest_dir: Path | None = None,
     out_dir = Path(out_dir)
     target = resolve_target(config.campaign.target_angle_deg, target)
     if region not in REGIONS:
-        raise AnalysisError(f"--region {region!r} unknown; use one of {', '.join(REGIONS)}")
+        raise OptionError(f"--region {region!r} unknown; use one of {', '.join(REGIONS)}")
     ccd_region: dict[str, dict[str, float]] | None = None
     region_notes: list[str] = []
     spec = parse_replicates(config.campaign.replicates if replicates is None else replicates)
     plan = ReplicationPlan(1, "fixed")
     if responses is not None and spec != 1:
-        raise AnalysisError("--replicates applies to simulated designs; a replayed file holds its "
-                            "replicates as rows (with a 'block' column for their blocks)")
+        raise OptionError("--replicates applies to simulated designs; a replayed file holds its "
+                          "replicates as rows (with a 'block' column for their blocks)")
     if steepest_dir is not None and SteepestSummary.exists(steepest_dir):
         ccd_region = SteepestSummary.read(steepest_dir).ccd_region
     if responses is not None:

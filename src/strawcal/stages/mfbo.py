@@ -51,7 +51,7 @@ from scipy.stats import qmc
 from ..analysis.optimize import parameter_intervals, profiles, target_family
 from ..campaign import Evaluator
 from ..config import Config
-from ..errors import AnalysisError
+from ..errors import AnalysisError, OptionError
 from ..space import ParameterSpace
 from ..surrogate.gp import fit_gp, latent_predict, noise_sd
 from ..verdict import (
@@ -59,6 +59,7 @@ from ..verdict import (
     ci95_half_width,
     heap_angles,
     require_positive,
+    require_tolerance_percent,
     resolve_target,
     seeds_for_half_width,
     sequential_alpha,
@@ -203,16 +204,16 @@ def _check_budget(budget: float, n_init: int, low: str, high: str, costs: dict[s
     >>> _check_budget(100, 4, "quick", "standard", {"quick": 1, "standard": 38})
     Traceback (most recent call last):
     ...
-    strawcal.errors.AnalysisError: --budget 100 cannot pay for the initial design (4 quick runs and 3 standard runs, cost 118) and the smallest verification (2 standard runs, cost 76); give --budget 194 or more
+    strawcal.errors.OptionError: --budget 100 cannot pay for the initial design (4 quick runs and 3 standard runs, cost 118) and the smallest verification (2 standard runs, cost 76); give --budget 194 or more
     """
     runs = {high: n_init} if low == high else {low: n_init, high: N_INIT_HIGH}
     initial = sum(n * costs[f] for f, n in runs.items())
     least = initial + 2 * costs[high]
     if budget < least:
-        raise AnalysisError(f"--budget {budget:g} cannot pay for the initial design ("
-                            + " and ".join(f"{n} {f} runs" for f, n in runs.items())
-                            + f", cost {initial:g}) and the smallest verification (2 {high} runs, cost "
-                            f"{2 * costs[high]:g}); give --budget {math.ceil(least)} or more")
+        raise OptionError(f"--budget {budget:g} cannot pay for the initial design ("
+                          + " and ".join(f"{n} {f} runs" for f, n in runs.items())
+                          + f", cost {initial:g}) and the smallest verification (2 {high} runs, cost "
+                          f"{2 * costs[high]:g}); give --budget {math.ceil(least)} or more")
 
 
 @atomic_stage
@@ -225,16 +226,16 @@ def run_mfbo(config: Config, out_dir: Path, evaluators: dict[str, Evaluator], *,
     one fidelity is single-fidelity BO with the same rules), within ``budget`` cost units."""
     names = list(evaluators)
     if not 1 <= len(names) <= 2:
-        raise AnalysisError(f"--fidelities needs one or two fidelities, got {', '.join(names)}")
+        raise OptionError(f"--fidelities needs one or two fidelities, got {', '.join(names)}")
     low, high = names[0], names[-1]
     if any(not (c > 0 and math.isfinite(c)) for c in costs.values()) or set(costs) != set(names):
-        raise AnalysisError(f"costs {costs} must give each fidelity ({', '.join(names)}) a positive cost")
+        raise OptionError(f"costs {costs} must give each fidelity ({', '.join(names)}) a positive cost")
     if len(names) == 2 and costs[low] > costs[high]:
-        raise AnalysisError(f"--fidelities {low},{high} names the dearer fidelity first ({low} costs "
-                            f"{costs[low]:g} a run, {high} {costs[high]:g}); name the cheap one first: "
-                            f"{high},{low}")
+        raise OptionError(f"--fidelities {low},{high} names the dearer fidelity first ({low} costs "
+                          f"{costs[low]:g} a run, {high} {costs[high]:g}); name the cheap one first: "
+                          f"{high},{low}")
     require_positive("--ci-half-width", ci_half_width_deg, "2")
-    require_positive("--tolerance-percent", tolerance_percent, "1")
+    require_tolerance_percent(tolerance_percent)
     target = resolve_target(config.campaign.target_angle_deg, target)
     tol = target * tolerance_percent / 100.0
     seed = config.campaign.seed if seed is None else int(seed)

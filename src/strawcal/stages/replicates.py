@@ -15,7 +15,7 @@ from scipy import stats
 
 from ..campaign import Evaluator
 from ..config import Config
-from ..errors import AnalysisError, ConfigError
+from ..errors import AnalysisError, ConfigError, OptionError
 from ..space import ParameterSpace
 from ..verdict import heap_angles
 
@@ -109,7 +109,7 @@ def plan_replicates(spec: int | str, config: Config, space: ParameterSpace, mode
         return ReplicationPlan(int(spec), "fixed", smallest_effect_deg=delta, alpha=alpha,
                                simulations=int(spec) * n_rows)
     if evaluator is None:
-        raise AnalysisError("--replicates auto sizes a simulated design; a replay has its replicates")
+        raise OptionError("--replicates auto sizes a simulated design; a replay has its replicates")
     k = config.campaign.pilot_seeds
     centre = space.to_natural(np.zeros((1, len(space))))[0]
     point = dict(zip(space.codes, map(float, centre), strict=True))

@@ -10,7 +10,7 @@ import numpy as np
 from ..campaign import Evaluator
 from ..config import Config
 from ..design.doe import steepest_ascent_path
-from ..errors import AnalysisError
+from ..errors import AnalysisError, OptionError
 from ..responses import read_responses
 from ..verdict import lump_note
 from .artifacts import PBSummary, SteepestSummary
@@ -58,7 +58,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
     target = config.campaign.target_angle_deg
     n_steps = n_steps or config.campaign.steepest_steps
     if n_steps < 2:
-        raise AnalysisError(f"--steps {n_steps}: a steepest-ascent path needs at least 2 steps")
+        raise OptionError(f"--steps {n_steps}: a steepest-ascent path needs at least 2 steps")
     effects: dict[str, float] = {}
     choice = "named with --factors"
     full_space = config.space
@@ -73,8 +73,8 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
     space = full_space.subset(factors)
     n_rep = parse_replicates(config.campaign.replicates if replicates is None else replicates)
     if n_rep == "auto":
-        raise AnalysisError("--replicates auto sizes a designed experiment (PB, CCD); give steepest "
-                            "ascent a number of replicates per step")
+        raise OptionError("--replicates auto sizes a designed experiment (PB, CCD); give steepest "
+                          "ascent a number of replicates per step")
     if responses is not None:
         resp = read_responses(responses, space, coded=coded)
         table = replay_table(space, resp.natural, resp.coded, resp.angle)
@@ -85,7 +85,7 @@ def run_steepest(config: Config, out_dir: Path, *, pb_dir: Path | None = None,
             raise AnalysisError(f"{responses} holds {len(path_nat)} step(s) with an angle; a path needs "
                                 "at least 2")
         if n_rep != 1:
-            raise AnalysisError("--replicates applies to a simulated path; a replayed file holds its runs")
+            raise OptionError("--replicates applies to a simulated path; a replayed file holds its runs")
     else:
         if evaluator is None:
             raise AnalysisError("steepest needs either --responses or a simulator")

@@ -3,7 +3,6 @@ equivalence test against the target (``strawcal.verdict``)."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +10,14 @@ import numpy as np
 from ..analysis.optimize import parameter_intervals
 from ..campaign import Evaluator
 from ..config import Config
-from ..errors import AnalysisError
-from ..verdict import heap_angles, partly_standing, seeds_for_equivalence, verdict_of_runs
+from ..errors import AnalysisError, OptionError
+from ..verdict import (
+    heap_angles,
+    partly_standing,
+    require_tolerance_percent,
+    seeds_for_equivalence,
+    verdict_of_runs,
+)
 from .artifacts import Optimum, RunStatus, VerifyRun, VerifySummary, read_optimum
 from .common import atomic_stage, write_contact_sheet
 
@@ -35,14 +40,13 @@ def run_verify(config: Config, out_dir: Path, *, ccd_dir: Path | None, evaluator
         raise AnalysisError(f"nothing to verify: {opt.message or 'no optimum'}")
     n = n_seeds or config.campaign.verification_seeds
     if n < 1:
-        raise AnalysisError(f"--seeds {n}: a verification needs at least one seed")
+        raise OptionError(f"--seeds {n}: a verification needs at least one seed")
+    tol_pct = (config.campaign.tolerance_percent if tolerance_percent is None
+               else require_tolerance_percent(tolerance_percent))  # before the runs, not after
     seeds = [config.campaign.seed + 1000 + i for i in range(n)]  # fresh: not the design's seed
     results = evaluator.evaluate([opt.parameters] * n, seeds, "verification")
     angles = np.array(heap_angles(results), float)  # what the verdict's mean is made of
     target = config.campaign.target_angle_deg
-    tol_pct = config.campaign.tolerance_percent if tolerance_percent is None else tolerance_percent
-    if not (math.isfinite(tol_pct) and 0 < tol_pct <= 50):
-        raise AnalysisError(f"--tolerance-percent {tol_pct!r} must lie in (0, 50], e.g. 1")
     v = verdict_of_runs(results, config.target(), target * tol_pct / 100)
     mean = float(angles.mean()) if angles.size else None
     intervals = {}
