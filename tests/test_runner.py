@@ -191,7 +191,7 @@ def test_the_strike_off_and_a_stray_straw_are_not_a_blow_up(tmp_path):
 def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setenv("STRAWCAL_LIGGGHTS", "/nonexistent/liggghts")
     r, out = _simulate(tmp_path)
-    assert r.exit_code == 3
+    assert r.exit_code == 7
     assert "LIGGGHTS executable '/nonexistent/liggghts' was not found" in r.output
     assert "apt-get install -y liggghts" in r.output
     assert not out.exists()
@@ -199,8 +199,24 @@ def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
     not_a_program.write_text("not a program")
     monkeypatch.setenv("STRAWCAL_LIGGGHTS", str(not_a_program))
     r, out = _simulate(tmp_path)
-    assert r.exit_code == 3 and f"'{not_a_program}' is not an executable file" in r.output
+    assert r.exit_code == 7 and f"'{not_a_program}' is not an executable file" in r.output
     assert not out.exists()
+
+
+def test_make_stops_where_liggghts_is_missing(tmp_path):
+    # the Makefile takes exit 3 for "written, but not verified" and goes on to the report; a
+    # missing binary exited 3 too, so `make bo` went on and ended on "no campaign at ..."
+    import os
+    import subprocess
+    from pathlib import Path
+    makefile = Path(__file__).resolve().parents[1] / "Makefile"
+    env = {**os.environ, "STRAWCAL_LIGGGHTS": "/nonexistent/liggghts"}
+    p = subprocess.run(["make", "-f", str(makefile), "bo", "CAMPAIGN=nobinary"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=300)
+    out = p.stdout + p.stderr
+    assert p.returncode != 0 and "LIGGGHTS executable '/nonexistent/liggghts' was not found" in out, out
+    assert "strawcal report" not in out and "no campaign at" not in out, out
+    assert not (tmp_path / "runs" / "nobinary").exists()
 
 
 def test_existing_output_is_never_overwritten(fake_liggghts, tmp_path):

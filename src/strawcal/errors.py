@@ -36,9 +36,13 @@ class SimulationError(StrawcalError):
 
     A simulation that runs and fails is *not* an exception: it is a RunResult with a
     status and a reason. ``log_path`` and ``log_tail`` point at the evidence.
+
+    Exit code 7, not 3: 3 says a result was written that is not the one wanted (a run that
+    failed and is recorded, a calibration not verified), and the Makefile goes on to the
+    report after it; this error leaves nothing to report.
     """
 
-    exit_code = 3
+    exit_code = 7
 
     def __init__(self, message: str, log_path: str | None = None, log_tail: str = ""):
         super().__init__(message)
