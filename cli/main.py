@@ -671,7 +671,9 @@ def verify(opts):
 @replicates_option
 @command
 def campaign(opts):
-    """The whole chain: PB -> steepest ascent -> CCD -> surrogates -> verification -> report."""
+    """The whole chain: PB -> steepest ascent -> CCD -> surrogates -> verification -> report.
+
+    Exits 0 when the calibration is verified, 3 otherwise (the report is written either way)."""
     from strawcal.report import write_report
     from strawcal.stages.bo import run_bo_stage
     from strawcal.stages.chain import run_campaign
@@ -693,11 +695,19 @@ def campaign(opts):
             res = run_campaign(cfg, c.folder, ev, log=log, replicates=opts["replicates"])
             report, verified = res.report, res.verify
     click.echo(f"report: {report} (and report.html)")
-    if verified is not None and verified.mean_angle_deg is not None:
+    if method == "bo":
+        verdict = bo.verification["verdict"] if bo.verification else None
+    else:
+        verdict = verified.verdict if verified is not None and verified.mean_angle_deg is not None else None
+    if verdict:
         from strawcal.verdict import set_label
-        click.echo(f"verdict: {verified.verdict}; " + (
+        click.echo(f"verdict: {verdict}; " + (
             f"store the calibrated set with its verdict: strawcal materials add --from-campaign {c.folder}"
-            if set_label(verified.verdict) == "calibrated" else "a rejected set is a candidate, not a calibration"))
+            if set_label(verdict) == "calibrated" else "a rejected set is a candidate, not a calibration"))
+    else:
+        click.echo("verdict: none, no verification ran (the report says why)")
+    if verdict != "verified":  # as verify and calibrate: 0 only for a verified calibration
+        sys.exit(3)
 
 
 @main.command()

@@ -111,13 +111,29 @@ def test_campaign_cli_with_the_paper_standin(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = CliRunner().invoke(main, ["campaign", "--backend", "python:strawcal.standin:paper_response",
                                   "--name", "s", "--quiet"])
-    assert r.exit_code == 0, r.output
+    v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
+    assert r.exit_code == (0 if v["verdict"] == "verified" else 3), r.output  # as verify's
+    assert f"verdict: {v['verdict']}" in r.output
     rep = (tmp_path / "runs/s/report/report.md").read_text()
     assert "Calibrated parameter set" in rep and "fresh seeds give" in rep and "| calibrated |" in rep
     assert "Density mode bulk-matched" in rep and "45.82 kg/m3" in rep
     assert (tmp_path / "runs/s/report/report.html").is_file()
-    v = json.loads((tmp_path / "runs/s/verify/summary.json").read_text())
     assert abs(v["mean_angle_deg"] - 42.3) < 1.0
+
+
+def test_a_bo_campaign_says_its_verdict_and_exits_0_only_when_verified(tmp_path, monkeypatch):
+    # it printed no verdict and exited 0 either way, where calibrate --method bo exits 3
+    monkeypatch.chdir(tmp_path)
+    standin = ["--method", "bo", "--backend", "python:strawcal.standin:paper_response", "--quiet"]
+    r = CliRunner().invoke(main, ["campaign", *standin, "--out", "on"])
+    v = json.loads((tmp_path / "on/bo/summary.json").read_text())["verification"]
+    assert v["verdict"] == "verified" and r.exit_code == 0, r.output
+    assert "verdict: verified; store the calibrated set" in r.output
+    # a target the stand-in cannot reach: no verification within the budget
+    r = CliRunner().invoke(main, ["campaign", *standin, "--out", "off", "--set", "campaign.target_angle_deg=60",
+                                  "--set", "campaign.bo_budget=20"])
+    assert r.exit_code == 3 and "verdict: none, no verification ran" in r.output, r.output
+    assert (tmp_path / "off/report/report.md").is_file()
 
 
 def test_slurm_job_script_is_rendered_from_validated_settings(tmp_path):
