@@ -257,8 +257,8 @@ class Fidelity:
     # run whose fill blows up at this step is run once more at timestep_rayleigh_fraction
     # throughout, the blown-up attempt kept in blown_up_fill/ (strawcal.simulate.execute_run).
     # At standard on the friction corner a fill at 0.25 under a lift at 0.1 blew up 11 of 30
-    # fills and, with those rerun, cut the wall a heap by 22 %; at 0.2, 4 of 25 blew up, the
-    # others took 0.755 of the steps, about 0.80 of a run with the reruns paid
+    # fills and, with those rerun, cut the wall a heap by 22 %; at 0.2, 6 of 30 blew up, the
+    # others took 0.758 of the steps, about 0.82 of a run with the reruns paid
     # (docs/standard_probes.md, "The timestep").
     fill_timestep_rayleigh_fraction: float = field(default=0.0, metadata=_num(0.0, 0.4, unit=""))
 
