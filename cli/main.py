@@ -20,7 +20,14 @@ from pathlib import Path
 
 import click
 
-from strawcal.errors import ConfigError, InputError, StrawcalError
+from strawcal.errors import (
+    EXIT_INTERRUPTED,
+    EXIT_RESULT_NOT_WANTED,
+    ConfigError,
+    InputError,
+    StrawcalError,
+    exit_codes,
+)
 
 EPILOG = """\b
 Examples:
@@ -30,7 +37,10 @@ Examples:
   strawcal run-pb --responses table6_pb.csv --coded --out runs/pb
   strawcal campaign --fidelity quick --name demo
   strawcal config --config my.toml        # the resolved config (my changes on their base)
-"""
+
+\b
+Exit codes:
+""" + "".join(f"  {code}  {text}\n" for code, text in sorted(exit_codes().items()))
 
 CHECK_OPTIONS = "STRAWCAL_CHECK_OPTIONS"  # tests: a command that leaves an option unread fails
 
@@ -66,7 +76,7 @@ def command(fn):
             where = f" {exc.filename!r}" if exc.filename else ""
             _fail(f"cannot use{where}: {exc.strerror or exc}", 2)
         except KeyboardInterrupt:
-            _fail("interrupted; finished runs are kept, rerun to resume.", 130)
+            _fail("interrupted; finished runs are kept, rerun to resume.", EXIT_INTERRUPTED)
         if os.environ.get(CHECK_OPTIONS) and opts.unread():
             _fail(f"internal: options {', '.join(opts.unread())} were accepted but not read", 70)
         return result
@@ -278,7 +288,7 @@ def simulate(opts):
     if res.reason:  # an ok run's reason is a note (a timeout while it rested on, say)
         click.echo(f"{'note' if res.status == 'ok' else 'reason'}: {res.reason}", err=True)
     if res.status != "ok":
-        sys.exit(0 if res.status == "standing" else 3)
+        sys.exit(0 if res.status == "standing" else EXIT_RESULT_NOT_WANTED)
 
 
 # -------------------------------------------------------------------------- measure
@@ -657,7 +667,7 @@ def verify(opts):
                   if v.verdict != "verified" and v.seeds_needed else "") + f". Outputs in {out}/")
     _echo_intervals(v.verdict, v.parameter_intervals, cfg)
     if v.verdict != "verified":
-        sys.exit(3)
+        sys.exit(EXIT_RESULT_NOT_WANTED)
 
 
 @main.command()
@@ -707,7 +717,7 @@ def campaign(opts):
     else:
         click.echo("verdict: none, no verification ran (the report says why)")
     if verdict != "verified":  # as verify and calibrate: 0 only for a verified calibration
-        sys.exit(3)
+        sys.exit(EXIT_RESULT_NOT_WANTED)
 
 
 @main.command()
@@ -765,7 +775,7 @@ def calibrate(opts):
                + (f"; 95 % CI {v['ci95_deg'][0]:.2f}-{v['ci95_deg'][1]:.2f} deg" if v and v.get("ci95_deg") else "")
                + f"; noise sd {s.noise['gp_white_noise_sd_deg']:.2f} deg. Outputs in {out}/")
     if not s.success:
-        sys.exit(3)
+        sys.exit(EXIT_RESULT_NOT_WANTED)
 
 
 def _echo_intervals(verdict: str, intervals: dict, cfg) -> None:
@@ -832,7 +842,7 @@ def _calibrate_mfbo(opts):
                + ", ".join(f"{f}: {d['simulations']} runs" for f, d in s.per_fidelity.items())
                + f"; rho {s.rho:.2f}). Outputs in {out}/")
     if not s.success:
-        sys.exit(3)
+        sys.exit(EXIT_RESULT_NOT_WANTED)
 
 
 @main.command()

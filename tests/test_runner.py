@@ -203,6 +203,21 @@ def test_missing_liggghts_is_a_clear_error(monkeypatch, tmp_path):
     assert not out.exists()
 
 
+def test_each_exit_code_means_one_thing_and_the_help_lists_them():
+    from strawcal import errors
+
+    def subclasses(cls):
+        return [cls] + [s for c in cls.__subclasses__() for s in subclasses(c)]
+
+    codes = errors.exit_codes()
+    for cls in subclasses(errors.StrawcalError)[1:]:
+        # a written-but-unwanted result is 3, and the Makefile goes on after it: no error is 3
+        assert cls.exit_code in codes and cls.exit_code != errors.EXIT_RESULT_NOT_WANTED, cls
+    out = " ".join(CliRunner().invoke(main, ["--help"]).output.split())
+    for code, text in codes.items():
+        assert f"{code} {text}" in out, (code, out)
+
+
 def test_make_stops_where_liggghts_is_missing(tmp_path):
     # the Makefile takes exit 3 for "written, but not verified" and goes on to the report; a
     # missing binary exited 3 too, so `make bo` went on and ended on "no campaign at ..."

@@ -66,3 +66,29 @@ class CampaignLockedError(StrawcalError):
     """Raised when another process holds the campaign lock."""
 
     exit_code = 6
+
+
+EXIT_RESULT_NOT_WANTED = 3
+"""A command's exit code when it wrote its result but not the one wanted: a run that failed
+and is recorded, a calibration or verification that is not verified. The Makefile goes on to
+the report after it, so no error class may share it."""
+
+EXIT_INTERRUPTED = 130  # the shell's code for a Ctrl-C (128 + SIGINT)
+
+
+def exit_codes() -> dict[int, str]:
+    """Each exit code of the command line and what it says, from the classes' own codes.
+
+    >>> exit_codes()[SimulationError.exit_code]
+    'LIGGGHTS cannot be run at all (not found, not startable, no run folder)'
+    """
+    return {0: "done (for verify, calibrate and campaign: verified)",
+            ConfigError.exit_code: "bad input: a value, key, option or file that breaks a rule",
+            EXIT_RESULT_NOT_WANTED: "written, but not the result wanted: a run failed (recorded), "
+                                    "or the calibration is not verified",
+            MeasurementError.exit_code: "no repose angle could be measured from an image",
+            AnalysisError.exit_code: "the data cannot carry the analysis (too few heaps, singular)",
+            CampaignLockedError.exit_code: "another process holds the campaign",
+            SimulationError.exit_code: "LIGGGHTS cannot be run at all (not found, not startable, "
+                                       "no run folder)",
+            EXIT_INTERRUPTED: "interrupted; finished runs are kept, rerun to resume"}
