@@ -32,7 +32,8 @@ class InputError(StrawcalError):
 
 
 class SimulationError(StrawcalError):
-    """Raised when LIGGGHTS cannot be run at all (missing binary, unwritable run dir).
+    """Raised when LIGGGHTS cannot be run at all (missing binary, unwritable run dir), or when
+    the runs a command needs before its own failed (the density match's fill-only runs).
 
     A simulation that runs and fails is *not* an exception: it is a RunResult with a
     status and a reason. ``log_path`` and ``log_tail`` point at the evidence.
@@ -80,7 +81,7 @@ def exit_codes() -> dict[int, str]:
     """Each exit code of the command line and what it says, from the classes' own codes.
 
     >>> exit_codes()[SimulationError.exit_code]
-    'LIGGGHTS cannot be run at all (not found, not startable, no run folder)'
+    'LIGGGHTS could not run what the command needs (not found, not startable, no run folder, a failed density match)'
     """
     return {0: "done (for verify, calibrate and campaign: verified)",
             ConfigError.exit_code: "bad input: a value, key, option or file that breaks a rule",
@@ -89,6 +90,6 @@ def exit_codes() -> dict[int, str]:
             MeasurementError.exit_code: "no repose angle could be measured from an image",
             AnalysisError.exit_code: "the data cannot carry the analysis (too few heaps, singular)",
             CampaignLockedError.exit_code: "another process holds the campaign",
-            SimulationError.exit_code: "LIGGGHTS cannot be run at all (not found, not startable, "
-                                       "no run folder)",
+            SimulationError.exit_code: "LIGGGHTS could not run what the command needs (not found, "
+                                       "not startable, no run folder, a failed density match)",
             EXIT_INTERRUPTED: "interrupted; finished runs are kept, rerun to resume"}
