@@ -131,6 +131,12 @@ def sd_ci95(sd_deg: float, n: int) -> tuple[float, float]:
             float(sd_deg * math.sqrt(df / stats.chi2.ppf(0.025, df))))
 
 
+def _within(value: object, low: float, high: float, *, low_open: bool = False) -> bool:
+    """Whether ``value`` is a real number (not a bool) in [low, high], or (low, high]."""
+    return (not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+            and (low < value if low_open else low <= value) and value <= high)
+
+
 def resolve_target(default: float, given: float | None) -> float:
     """``given`` (a --target) or the config's ``default``; an error unless it is an angle of
     repose in [1, 89] degrees, the rule of ``campaign.target_angle_deg``.
@@ -139,7 +145,7 @@ def resolve_target(default: float, given: float | None) -> float:
     (42.3, 40.0)
     """
     t = default if given is None else given
-    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or not 1 <= t <= 89:
+    if not _within(t, 1, 89):
         raise OptionError(f"--target {t!r} must be an angle of repose in degrees, from 1 to 89 "
                           "(e.g. 42.3)")
     return float(t)
@@ -151,7 +157,7 @@ def require_positive(flag: str, value: float, example: str) -> float:
     >>> require_positive("--ci-half-width", 2, "2")
     2.0
     """
-    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+    if not _within(value, 0, math.inf, low_open=True):
         raise OptionError(f"{flag} {value!r} must be a positive number, e.g. {example}")
     return float(value)
 
@@ -163,8 +169,7 @@ def require_tolerance_percent(value: float) -> float:
     >>> require_tolerance_percent(1)
     1.0
     """
-    if isinstance(value, bool) or not isinstance(value, int | float) or not (
-            math.isfinite(value) and 0 < value <= 50):
+    if not _within(value, 0, 50, low_open=True):
         raise OptionError(f"--tolerance-percent {value!r} must lie in (0, 50] % of the target, e.g. 1")
     return float(value)
 
